@@ -1,0 +1,67 @@
+"""cloudtraj: offline trajectory planning for industrial robot workcells modelled as point clouds.
+
+The public API is re-exported here and imported lazily, so that ``import cloudtraj``
+(and ``cloudtraj --help``) stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+_EXPORTS: dict[str, str] = {
+    "Robot": "cloudtraj.robot.model",
+    "PointCloud": "cloudtraj.geometry.pointcloud",
+    "Workcell": "cloudtraj.workcell.cell",
+    "Quintic": "cloudtraj.trajectory.profiles",
+    "TwoQuintics": "cloudtraj.trajectory.profiles",
+    "SexticVia": "cloudtraj.trajectory.profiles",
+    "QuinticBSpline": "cloudtraj.trajectory.bspline",
+    "PiecewisePolynomial": "cloudtraj.trajectory.piecewise",
+    "retime": "cloudtraj.trajectory.retime",
+    "plan": "cloudtraj.planning.api",
+    "PlanOptions": "cloudtraj.planning.api",
+    "PlanResult": "cloudtraj.planning.result",
+    "plan_many": "cloudtraj.batch",
+    "CloudtrajError": "cloudtraj.errors",
+    "InputError": "cloudtraj.errors",
+    "NoPlanError": "cloudtraj.errors",
+    "UnreachableError": "cloudtraj.errors",
+    "CollisionError": "cloudtraj.errors",
+}
+
+__all__ = sorted(_EXPORTS) + ["__version__"]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from cloudtraj.batch import plan_many
+    from cloudtraj.errors import (
+        CloudtrajError,
+        CollisionError,
+        InputError,
+        NoPlanError,
+        UnreachableError,
+    )
+    from cloudtraj.geometry.pointcloud import PointCloud
+    from cloudtraj.planning.api import PlanOptions, plan
+    from cloudtraj.planning.result import PlanResult
+    from cloudtraj.robot.model import Robot
+    from cloudtraj.trajectory.bspline import QuinticBSpline
+    from cloudtraj.trajectory.piecewise import PiecewisePolynomial
+    from cloudtraj.trajectory.profiles import Quintic, SexticVia, TwoQuintics
+    from cloudtraj.trajectory.retime import retime
+    from cloudtraj.workcell.cell import Workcell
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'cloudtraj' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -1,0 +1,56 @@
+"""Small shared validators for array arguments (shapes, finiteness, positivity)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cloudtraj.errors import InputError
+
+
+def as_float_array(
+    value: Any,
+    name: str,
+    *,
+    shape: tuple[int | None, ...] | None = None,
+    min_ndim: int | None = None,
+    last: int | None = None,
+    finite: bool = True,
+) -> NDArray[np.float64]:
+    """Convert ``value`` to a float64 array and check it.
+
+    Parameters
+    ----------
+    value : array_like
+        The input.
+    name : str
+        Its name, for the error message.
+    shape : tuple of int or None, optional
+        Exact expected shape; ``None`` entries match any length.
+    min_ndim : int, optional
+        Minimum number of dimensions.
+    last : int, optional
+        Required length of the last axis.
+    finite : bool
+        Reject NaN and inf.
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be numeric", value=value) from exc
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(
+            s is None or s == n for s, n in zip(shape, arr.shape, strict=True)
+        )
+        if not ok:
+            want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+            raise InputError(f"{name} must have shape {want}, got {arr.shape}")
+    if min_ndim is not None and arr.ndim < min_ndim:
+        raise InputError(f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}")
+    if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
+        raise InputError(f"{name} must have shape (..., {last}), got {arr.shape}")
+    if finite and not np.all(np.isfinite(arr)):
+        raise InputError(f"{name} contains NaN or inf")
+    return arr
