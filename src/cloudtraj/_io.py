@@ -1,0 +1,91 @@
+"""File helpers shared by every layer: YAML validated by pydantic, and atomic writes."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any, TypeVar
+
+from cloudtraj.errors import InputError
+
+M = TypeVar("M")
+
+
+def read_yaml(path: str | os.PathLike[str]) -> Any:
+    """Parse a YAML file, raising :class:`InputError` naming the file on failure."""
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("file not found", file=str(p))
+    try:
+        with p.open("r", encoding="utf-8") as fh:
+            return yaml.safe_load(fh)
+    except yaml.YAMLError as exc:
+        raise InputError(f"not valid YAML: {exc}", file=str(p)) from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read: {exc}", file=str(p)) from exc
+
+
+def field_path(loc: tuple[Any, ...]) -> str:
+    """Dotted path of a pydantic error location: ``machines[2].pose.xyz``."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "<root>"
+
+
+def validate_model(model: type[M], data: Any, file: str | None = None) -> M:
+    """Validate ``data`` against a pydantic model; the first error becomes an InputError."""
+    from pydantic import ValidationError
+
+    try:
+        return model.model_validate(data)  # type: ignore[attr-defined, no-any-return]
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        msg = err["msg"]
+        if err.get("type") == "missing":
+            msg = "required field is missing"
+        value = None if err.get("type") == "missing" else err.get("input")
+        if isinstance(value, dict):
+            value = None
+        raise InputError(msg, file=file, field=field_path(tuple(err["loc"])), value=value) from None
+
+
+def load_yaml_model(model: type[M], path: str | os.PathLike[str]) -> M:
+    """Read a YAML file and validate it against a pydantic model."""
+    return validate_model(model, read_yaml(path), file=str(path))
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs: Any) -> Iterator[IO[Any]]:
+    """Open a temporary file next to ``path``; rename it into place on success only."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
+        os.replace(tmp, p)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
+    """Write text atomically (temporary file, then rename)."""
+    with atomic_open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
+    """Write bytes atomically (temporary file, then rename)."""
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)

@@ -1,0 +1,716 @@
+"""Point clouds: loading, saving, primitives, mesh sampling and downsampling.
+
+All coordinates are metres. A :class:`PointCloud` is an immutable value object:
+its points are copied on construction and exposed as a read-only array.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import warnings
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, Literal
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cloudtraj._validate import as_float_array
+from cloudtraj.errors import InputError, UnitsWarning
+
+__all__ = ["PointCloud", "MM_EXTENT_WARN_M"]
+
+#: A cloud whose largest bounding-box side exceeds this (m) triggers a UnitsWarning.
+MM_EXTENT_WARN_M = 50.0
+
+_CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".csv", ".npy")
+_MESH_SUFFIXES = (".stl", ".obj", ".ply")
+_EXPECTED = (
+    "expected a point cloud (.ply, .pcd, .xyz, .txt, .csv, .npy) "
+    "or a mesh (.stl, .obj, .ply with faces; pass spacing=)"
+)
+
+
+def _positive(value: Any, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a positive number (m)", value=value) from exc
+    if not math.isfinite(v) or v <= 0.0:
+        raise InputError(f"{name} must be a positive finite number (m)", value=value)
+    return v
+
+
+def _pose(pose: ArrayLike | None, name: str = "pose") -> NDArray[np.float64] | None:
+    if pose is None:
+        return None
+    T = as_float_array(pose, name, shape=(4, 4))
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise InputError(f"{name} must be a homogeneous transform with last row [0, 0, 0, 1]")
+    return T
+
+
+def _apply(points: NDArray[np.float64], T: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    if T is None:
+        return points
+    return points @ T[:3, :3].T + T[:3, 3]
+
+
+class PointCloud:
+    """An immutable set of 3-D points in metres.
+
+    Parameters
+    ----------
+    points : (N, 3) array_like of float, m
+        The points; copied. Must be non-empty and finite.
+    source : str, optional
+        The file the points came from (used in error messages).
+
+    Warns
+    -----
+    UnitsWarning
+        If the largest side of the bounding box exceeds 50 m (looks like millimetres).
+    """
+
+    __slots__ = ("_points", "_source", "_hull")
+
+    def __init__(self, points: ArrayLike, *, source: str | os.PathLike[str] | None = None) -> None:
+        src = None if source is None else str(source)
+        try:
+            arr = np.array(points, dtype=np.float64, copy=True)
+        except (TypeError, ValueError) as exc:
+            raise InputError("points must be numeric (N, 3)", file=src) from exc
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise InputError(f"points must have shape (N, 3), got {arr.shape}", file=src)
+        if arr.shape[0] == 0:
+            raise InputError("point cloud is empty (no points)", file=src)
+        finite = np.isfinite(arr).all(axis=1)
+        if not finite.all():
+            bad = int(np.count_nonzero(~finite))
+            first = int(np.argmin(finite))
+            raise InputError(
+                f"point cloud contains NaN or inf in {bad} point(s), first at index {first}",
+                file=src,
+            )
+        arr.setflags(write=False)
+        self._points = arr
+        self._source = src
+        self._hull: NDArray[np.float64] | None = None
+        extent = float(np.max(arr.max(axis=0) - arr.min(axis=0)))
+        if extent > MM_EXTENT_WARN_M:
+            where = f"{src}: " if src else ""
+            warnings.warn(
+                f"{where}point cloud extent is {extent:.1f} m (> {MM_EXTENT_WARN_M:g} m); "
+                "coordinates look like millimetres, cloudtraj expects metres",
+                UnitsWarning,
+                stacklevel=2,
+            )
+
+    @classmethod
+    def _trusted(cls, points: NDArray[np.float64], source: str | None = None) -> PointCloud:
+        """Wrap already validated points without copying or re-checking."""
+        obj = cls.__new__(cls)
+        arr = np.ascontiguousarray(points, dtype=np.float64)
+        if arr is points and arr.flags.writeable:
+            arr = arr.copy()
+        arr.setflags(write=False)
+        obj._points = arr
+        obj._source = source
+        obj._hull = None
+        return obj
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def points(self) -> NDArray[np.float64]:
+        """(N, 3) float, m: the points (read-only)."""
+        return self._points
+
+    @property
+    def source(self) -> str | None:
+        """The file the cloud was loaded from, if any."""
+        return self._source
+
+    @property
+    def bounds(self) -> NDArray[np.float64]:
+        """(2, 3) float, m: axis-aligned bounding box, ``[min, max]``."""
+        return np.stack([self._points.min(axis=0), self._points.max(axis=0)])
+
+    def __len__(self) -> int:
+        return int(self._points.shape[0])
+
+    def __repr__(self) -> str:
+        lo, hi = self.bounds
+        return (
+            f"PointCloud({len(self)} points, bounds min={np.round(lo, 4).tolist()} "
+            f"max={np.round(hi, 4).tolist()})"
+        )
+
+    # --------------------------------------------------------------- operations
+    def transform(self, T: ArrayLike) -> PointCloud:
+        """Return the cloud moved by the rigid transform ``T``.
+
+        Parameters
+        ----------
+        T : (4, 4) array_like of float
+            Homogeneous transform (rotation and translation in m).
+        """
+        M = _pose(T, "T")
+        return PointCloud._trusted(_apply(self._points, M), self._source)
+
+    @staticmethod
+    def concatenate(clouds: Iterable[PointCloud]) -> PointCloud:
+        """Concatenate clouds into one.
+
+        Parameters
+        ----------
+        clouds : iterable of PointCloud
+            At least one cloud.
+        """
+        items = list(clouds)
+        if not items:
+            raise InputError("concatenate needs at least one PointCloud")
+        for i, c in enumerate(items):
+            if not isinstance(c, PointCloud):
+                raise InputError(f"concatenate: item {i} is not a PointCloud", value=type(c))
+        return PointCloud._trusted(np.concatenate([c._points for c in items]))
+
+    def voxel_downsample(self, spacing: float) -> PointCloud:
+        """Keep one point per occupied cubic voxel of side ``spacing``.
+
+        The kept point is the first input point falling in the voxel (deterministic, a
+        real input point). Every input point is within one voxel diagonal
+        (``sqrt(3) * spacing``) of a kept point.
+
+        Parameters
+        ----------
+        spacing : float, m
+            Voxel side.
+        """
+        h = _positive(spacing, "spacing")
+        keys = np.floor((self._points - self._points.min(axis=0)) / h).astype(np.int64)
+        dims = keys.max(axis=0) + 1
+        if float(np.prod(dims.astype(np.float64))) < 2.0**62:
+            flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+            _, first = np.unique(flat, return_index=True)
+        else:  # pragma: no cover - absurd spacing/extent ratio
+            _, first = np.unique(keys, axis=0, return_index=True)
+        first.sort()
+        return PointCloud._trusted(self._points[first], self._source)
+
+    def convex_hull_vertices(self) -> NDArray[np.float64]:
+        """Vertices of the convex hull, a subset of the points.
+
+        Degenerate clouds (planar, collinear, a single point) fall back to the 2-D hull
+        in their plane, the two end points of the line, or the point itself. In every
+        case the axis-aligned box of any rigidly moved copy of the returned vertices
+        equals that of the moved full cloud.
+
+        Returns
+        -------
+        (H, 3) float, m
+        """
+        if self._hull is None:
+            self._hull = _hull_vertices(self._points)
+            self._hull.setflags(write=False)
+        return self._hull
+
+    # -------------------------------------------------------------- primitives
+    @staticmethod
+    def box(size: ArrayLike, spacing: float, pose: ArrayLike | None = None) -> PointCloud:
+        """Sample the surface of a box centred on its frame origin.
+
+        Each of the 6 faces is sampled on a regular grid (edges included) whose step is
+        at most ``spacing`` along each axis.
+
+        Parameters
+        ----------
+        size : (3,) array_like of float, m
+            Side lengths along x, y, z (> 0).
+        spacing : float, m
+            Maximum grid step.
+        pose : (4, 4) array_like of float, optional
+            Transform from the box frame to the output frame.
+        """
+        s = as_float_array(size, "size", shape=(3,))
+        if np.any(s <= 0):
+            raise InputError("box size must be positive along x, y and z (m)", value=s.tolist())
+        h = _positive(spacing, "spacing")
+        T = _pose(pose)
+        axes = [np.linspace(-v / 2, v / 2, max(2, math.ceil(v / h - 1e-9) + 1)) for v in s]
+        faces = []
+        for a in range(3):
+            b, c = [i for i in range(3) if i != a]
+            gb, gc = np.meshgrid(axes[b], axes[c], indexing="ij")
+            for sign in (-1.0, 1.0):
+                f = np.empty((gb.size, 3))
+                f[:, a] = sign * s[a] / 2
+                f[:, b] = gb.ravel()
+                f[:, c] = gc.ravel()
+                faces.append(f)
+        pts = np.unique(np.concatenate(faces), axis=0)
+        return PointCloud._trusted(_apply(pts, T))
+
+    @staticmethod
+    def cylinder(
+        radius: float,
+        length: float,
+        spacing: float,
+        pose: ArrayLike | None = None,
+        axis: Literal["x", "y", "z"] = "z",
+    ) -> PointCloud:
+        """Sample the surface of a closed cylinder (mantle and both caps).
+
+        The cylinder is centred on its frame origin and spans ``[-length/2, length/2]``
+        along ``axis``. Rings are at most ``spacing`` apart and points on a ring at most
+        ``spacing`` apart (arc length); the caps are sampled on concentric rings.
+
+        Parameters
+        ----------
+        radius : float, m
+        length : float, m
+        spacing : float, m
+        pose : (4, 4) array_like of float, optional
+            Transform from the cylinder frame to the output frame.
+        axis : {'x', 'y', 'z'}
+            Cylinder axis in its own frame.
+        """
+        r = _positive(radius, "radius")
+        L = _positive(length, "length")
+        h = _positive(spacing, "spacing")
+        if axis not in ("x", "y", "z"):
+            raise InputError("axis must be 'x', 'y' or 'z'", value=axis)
+        T = _pose(pose)
+        n_ang = max(8, math.ceil(2 * math.pi * r / h - 1e-9))
+        ang = np.arange(n_ang) * (2 * math.pi / n_ang)
+        zs = np.linspace(-L / 2, L / 2, max(2, math.ceil(L / h - 1e-9) + 1))
+        mantle = np.stack(
+            [
+                np.tile(r * np.cos(ang), zs.size),
+                np.tile(r * np.sin(ang), zs.size),
+                np.repeat(zs, n_ang),
+            ],
+            axis=1,
+        )
+        rings = [np.zeros((1, 2))]
+        radii = np.linspace(0.0, r, max(2, math.ceil(r / h - 1e-9) + 1))[1:-1]
+        for rho in radii:
+            n = max(6, math.ceil(2 * math.pi * rho / h - 1e-9))
+            a = np.arange(n) * (2 * math.pi / n)
+            rings.append(np.stack([rho * np.cos(a), rho * np.sin(a)], axis=1))
+        disc = np.concatenate(rings)
+        caps = [np.column_stack([disc, np.full(len(disc), z)]) for z in (-L / 2, L / 2)]
+        pts = np.concatenate([mantle, *caps])
+        perm = {"z": [0, 1, 2], "x": [2, 0, 1], "y": [1, 2, 0]}[axis]
+        pts = pts[:, perm]
+        return PointCloud._trusted(_apply(pts, T))
+
+    @staticmethod
+    def sphere(radius: float, spacing: float, pose: ArrayLike | None = None) -> PointCloud:
+        """Sample a sphere surface with a Fibonacci lattice of about ``spacing`` step.
+
+        Parameters
+        ----------
+        radius : float, m
+        spacing : float, m
+        pose : (4, 4) array_like of float, optional
+        """
+        r = _positive(radius, "radius")
+        h = _positive(spacing, "spacing")
+        T = _pose(pose)
+        n = max(12, math.ceil(4 * math.pi * r * r / (0.8 * h * h)))
+        i = np.arange(n) + 0.5
+        z = 1 - 2 * i / n
+        phi = i * math.pi * (3 - math.sqrt(5))
+        rho = np.sqrt(1 - z * z)
+        pts = r * np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+        return PointCloud._trusted(_apply(pts, T))
+
+    @staticmethod
+    def from_mesh(mesh: Any, spacing: float) -> PointCloud:
+        """Sample a triangle mesh surface so that no surface point is far from a sample.
+
+        Every triangle is bisected along its longest edge until all edges are at most
+        ``0.6 * spacing`` (every surface point is then within ``0.35 * spacing`` of a
+        vertex); the vertices (including all mesh vertices) are then thinned greedily
+        so that kept points are at least ``0.65 * spacing`` apart. Result: every point
+        of the surface is within ``spacing`` of a sample. Deterministic.
+
+        Parameters
+        ----------
+        mesh : str, os.PathLike or trimesh.Trimesh
+            A mesh file (.stl, .obj, .ply) or a loaded mesh (coordinates in m).
+        spacing : float, m
+        """
+        h = _positive(spacing, "spacing")
+        src: str | None = None
+        if isinstance(mesh, str | os.PathLike):
+            src = str(mesh)
+            mesh = _load_mesh(Path(mesh))
+        import trimesh
+
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise InputError("from_mesh expects a path or a trimesh.Trimesh", value=type(mesh))
+        verts = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        if len(faces) == 0 or len(verts) == 0:
+            raise InputError("mesh has no faces", file=src)
+        if not np.isfinite(verts).all():
+            raise InputError("mesh vertices contain NaN or inf", file=src)
+        tris = verts[faces]
+        samples = np.concatenate([verts, _subdivide_vertices(tris, 0.6 * h)])
+        kept = _greedy_thin(np.ascontiguousarray(samples), 0.65 * h)
+        return PointCloud(samples[kept], source=src)
+
+    # --------------------------------------------------------------------- I/O
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], *, spacing: float | None = None) -> PointCloud:
+        """Load a point cloud (or sample a mesh) from a file; format from the suffix.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            ``.ply`` (binary or ascii; with faces it is a mesh), ``.pcd`` (ascii, binary,
+            binary_compressed), ``.xyz``/``.txt``/``.csv`` (x y z per line, comma or
+            whitespace separated, optional header row, extra columns ignored),
+            ``.npy`` ((N, 3) array), ``.stl``/``.obj`` (mesh).
+        spacing : float, m, optional
+            Sampling spacing for meshes (required for mesh files).
+
+        Raises
+        ------
+        InputError
+            Unknown suffix, unreadable content, empty cloud, NaN/inf, mesh without
+            ``spacing``.
+        """
+        p = Path(path)
+        suffix = p.suffix.lower()
+        name = str(p)
+        if suffix not in _CLOUD_SUFFIXES + _MESH_SUFFIXES:
+            raise InputError(f"unknown file suffix {suffix!r}; {_EXPECTED}", file=name)
+        if not p.is_file():
+            raise InputError(f"file not found; {_EXPECTED}", file=name)
+        if suffix in (".stl", ".obj"):
+            if spacing is None:
+                raise InputError("is a mesh; pass spacing= (m) to sample its surface", file=name)
+            return cls.from_mesh(p, spacing)
+        try:
+            if suffix == ".ply":
+                pts = _read_ply(p, spacing)
+                if isinstance(pts, PointCloud):
+                    return pts
+            elif suffix == ".pcd":
+                pts = _read_pcd(p)
+            elif suffix == ".npy":
+                pts = _read_npy(p)
+            else:
+                pts = _read_text(p)
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - any parser failure is bad input
+            raise InputError(
+                f"cannot read {suffix} content ({type(exc).__name__}: {exc}); {_EXPECTED}",
+                file=name,
+            ) from exc
+        return cls(pts, source=name)
+
+    def save(self, path: str | os.PathLike[str], *, binary: bool = True) -> None:
+        """Write the cloud; format from the suffix, written atomically.
+
+        The data go to a temporary file in the same folder, which then replaces
+        ``path`` (``os.replace``), so a reader never sees a half-written file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            ``.ply``, ``.pcd``, ``.xyz``, ``.txt``, ``.csv`` or ``.npy``.
+        binary : bool
+            Binary (default) or ascii encoding for ``.ply`` and ``.pcd``.
+        """
+        p = Path(path)
+        suffix = p.suffix.lower()
+        if suffix not in _CLOUD_SUFFIXES:
+            raise InputError(
+                f"cannot save to suffix {suffix!r}; expected .ply, .pcd, .xyz, .txt, .csv, .npy",
+                file=str(p),
+            )
+        folder = p.parent if str(p.parent) else Path(".")
+        if not folder.is_dir():
+            raise InputError("folder does not exist", file=str(p))
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                pts = self._points
+                if suffix == ".ply":
+                    _write_ply(f, pts, binary)
+                elif suffix == ".pcd":
+                    import pypcd4
+
+                    enc = pypcd4.Encoding.BINARY if binary else pypcd4.Encoding.ASCII
+                    pc = pypcd4.PointCloud.from_points(pts, ("x", "y", "z"), (np.float64,) * 3)
+                    if binary:
+                        pc.save(f, encoding=enc)
+                    else:
+                        f.write(_pcd_ascii(pts))
+                elif suffix == ".npy":
+                    np.save(f, np.asarray(pts))
+                else:
+                    if suffix == ".csv":
+                        f.write(b"x,y,z\n")
+                    np.savetxt(f, pts, fmt="%.17g", delimiter="," if suffix == ".csv" else " ")
+            os.replace(tmp, p)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+
+
+# ---------------------------------------------------------------------- readers
+def _read_ply(p: Path, spacing: float | None) -> NDArray[np.float64] | PointCloud:
+    import trimesh
+
+    obj = trimesh.load(str(p), process=False)
+    if isinstance(obj, trimesh.Trimesh) and len(obj.faces) > 0:
+        if spacing is None:
+            raise InputError(
+                "PLY file has faces (a mesh); pass spacing= (m) to sample its surface",
+                file=str(p),
+            )
+        return PointCloud.from_mesh(obj, spacing)
+    verts = getattr(obj, "vertices", None)
+    if verts is None:
+        raise InputError(f"PLY file holds no vertices; {_EXPECTED}", file=str(p))
+    return np.asarray(verts, dtype=np.float64)
+
+
+def _read_pcd(p: Path) -> NDArray[np.float64]:
+    import pypcd4
+
+    pc = pypcd4.PointCloud.from_path(p)
+    fields = tuple(pc.fields)
+    if not all(k in fields for k in ("x", "y", "z")):
+        raise InputError(f"PCD file lacks x, y, z fields (has {fields})", file=str(p))
+    return np.asarray(pc.numpy(("x", "y", "z")), dtype=np.float64)
+
+
+def _read_npy(p: Path) -> NDArray[np.float64]:
+    arr = np.load(p, allow_pickle=False)
+    if arr.dtype.names:
+        if not all(k in arr.dtype.names for k in ("x", "y", "z")):
+            raise InputError("structured .npy lacks x, y, z fields", file=str(p))
+        arr = np.stack([arr["x"], arr["y"], arr["z"]], axis=-1)
+    arr = np.asarray(arr, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f".npy must hold an (N, 3) array, got shape {arr.shape}", file=str(p))
+    return arr
+
+
+def _read_text(p: Path) -> NDArray[np.float64]:
+    with open(p, "rb") as f:
+        head = f.read(65536)
+    if b"\x00" in head:
+        raise InputError("binary content in a text point file (x y z per line)", file=str(p))
+    lines = head.decode("utf-8", errors="replace").splitlines()
+    lines = [ln for ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError("point cloud is empty (no points)", file=str(p))
+    first = lines[0]
+    delim = "," if "," in first or (len(lines) > 1 and "," in lines[1]) else None
+
+    def numeric(line: str) -> bool:
+        parts = line.split(delim) if delim else line.split()
+        try:
+            [float(v) for v in parts[:3]]
+        except ValueError:
+            return False
+        return len(parts) >= 3
+
+    skip = 0 if numeric(first) else 1
+    if skip and len(lines) > 1 and not numeric(lines[1]):
+        raise InputError(
+            "text point file must hold x y z per line (comma or whitespace separated, "
+            "optional header row)",
+            file=str(p),
+        )
+    try:
+        arr = np.loadtxt(
+            p, delimiter=delim, skiprows=skip, usecols=(0, 1, 2), comments="#", ndmin=2
+        )
+    except ValueError as exc:
+        raise InputError(f"text point file must hold x y z per line ({exc})", file=str(p)) from exc
+    return arr
+
+
+def _load_mesh(p: Path) -> Any:
+    import trimesh
+
+    if not p.is_file():
+        raise InputError("mesh file not found", file=str(p))
+    try:
+        mesh = trimesh.load(str(p), force="mesh", process=False)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"cannot read mesh ({type(exc).__name__}: {exc})", file=str(p)) from exc
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError("file holds no triangle mesh", file=str(p))
+    return mesh
+
+
+# ---------------------------------------------------------------------- writers
+def _write_ply(f: Any, pts: NDArray[np.float64], binary: bool) -> None:
+    fmt = "binary_little_endian" if binary else "ascii"
+    header = (
+        f"ply\nformat {fmt} 1.0\ncomment cloudtraj point cloud, metres\n"
+        f"element vertex {len(pts)}\nproperty double x\nproperty double y\n"
+        "property double z\nend_header\n"
+    )
+    f.write(header.encode("ascii"))
+    if binary:
+        f.write(np.ascontiguousarray(pts, dtype="<f8").tobytes())
+    else:
+        np.savetxt(f, pts, fmt="%.17g")
+
+
+def _pcd_ascii(pts: NDArray[np.float64]) -> bytes:
+    import io
+
+    header = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\n"
+        f"WIDTH {len(pts)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(pts)}\nDATA ascii\n"
+    )
+    buf = io.BytesIO()
+    buf.write(header.encode("ascii"))
+    np.savetxt(buf, pts, fmt="%.17g")
+    return buf.getvalue()
+
+
+# ----------------------------------------------------------------- geometry aux
+def _hull_vertices(pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    from scipy.spatial import ConvexHull, QhullError
+
+    uniq = np.unique(pts, axis=0)
+    if len(uniq) == 1:
+        return uniq.copy()
+    if len(uniq) >= 4:
+        try:
+            hull = ConvexHull(uniq)
+            return uniq[np.sort(hull.vertices)].copy()
+        except (QhullError, ValueError):
+            pass
+    centred = uniq - uniq.mean(axis=0)
+    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    scale = max(float(sv[0]), 1e-300)
+    if len(uniq) >= 3 and sv[1] > 1e-9 * scale:
+        uv = centred @ vt[:2].T
+        try:
+            hull2 = ConvexHull(uv)
+            idx = hull2.vertices
+            # keep every point that is extreme along x, y or z as well (robustness)
+            extra = np.concatenate([np.argmin(uniq, axis=0), np.argmax(uniq, axis=0)])
+            return uniq[np.unique(np.concatenate([idx, extra]))].copy()
+        except (QhullError, ValueError):
+            pass
+    t = centred @ vt[0]
+    idx = np.unique([int(np.argmin(t)), int(np.argmax(t))])
+    extra = np.concatenate([np.argmin(uniq, axis=0), np.argmax(uniq, axis=0)])
+    return uniq[np.unique(np.concatenate([idx, extra]))].copy()
+
+
+def _subdivide_vertices(tris: NDArray[np.float64], max_edge: float) -> NDArray[np.float64]:
+    """Bisect triangles along their longest edge until every edge is <= max_edge.
+
+    Returns the vertices of all resulting triangles (with duplicates).
+    """
+    done: list[NDArray[np.float64]] = []
+    work = tris
+    while len(work):
+        e0 = np.linalg.norm(work[:, 1] - work[:, 2], axis=1)
+        e1 = np.linalg.norm(work[:, 2] - work[:, 0], axis=1)
+        e2 = np.linalg.norm(work[:, 0] - work[:, 1], axis=1)
+        el = np.stack([e0, e1, e2], axis=1)
+        big = el.max(axis=1) > max_edge
+        done.append(work[~big].reshape(-1, 3))
+        work = work[big]
+        if not len(work):
+            break
+        k = np.argmax(el[big], axis=1)  # edge opposite vertex k is longest
+        n = len(work)
+        r = np.arange(n)
+        a = work[r, k]
+        b = work[r, (k + 1) % 3]
+        c = work[r, (k + 2) % 3]
+        m = 0.5 * (b + c)
+        work = np.concatenate([np.stack([a, b, m], axis=1), np.stack([a, m, c], axis=1)])
+    return np.concatenate(done) if done else np.empty((0, 3))
+
+
+@numba.njit(cache=True)
+def _greedy_thin_kernel(
+    pts: NDArray[np.float64],
+    order: NDArray[np.int64],
+    cell: NDArray[np.int64],
+    ukeys: NDArray[np.int64],
+    radius: float,
+    dims: NDArray[np.int64],
+) -> NDArray[np.bool_]:  # pragma: no cover - compiled
+    n = pts.shape[0]
+    nk = ukeys.shape[0]
+    # kept points per cell as linked lists
+    head = np.full(nk, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    kept = np.zeros(n, np.bool_)
+    r2 = radius * radius
+    for i in range(n):
+        ix, iy, iz = cell[i, 0], cell[i, 1], cell[i, 2]
+        ok = True
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    jx, jy, jz = ix + dx, iy + dy, iz + dz
+                    if jx < 0 or jy < 0 or jz < 0 or jx >= dims[0] or jy >= dims[1]:
+                        continue
+                    if jz >= dims[2]:
+                        continue
+                    key = (jx * dims[1] + jy) * dims[2] + jz
+                    pos = np.searchsorted(ukeys, key)
+                    if pos >= nk or ukeys[pos] != key:
+                        continue
+                    j = head[pos]
+                    while j >= 0:
+                        d0 = pts[i, 0] - pts[j, 0]
+                        d1 = pts[i, 1] - pts[j, 1]
+                        d2 = pts[i, 2] - pts[j, 2]
+                        if d0 * d0 + d1 * d1 + d2 * d2 < r2:
+                            ok = False
+                            break
+                        j = nxt[j]
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            kept[i] = True
+            pos = order[i]
+            nxt[i] = head[pos]
+            head[pos] = i
+    return kept
+
+
+def _greedy_thin(pts: NDArray[np.float64], radius: float) -> NDArray[np.int64]:
+    """Indices of a greedy subset with pairwise distance >= radius covering all points.
+
+    Every input point is within ``radius`` of a kept point. Points are visited in
+    input order (deterministic).
+    """
+    lo = pts.min(axis=0)
+    cell = np.floor((pts - lo) / radius).astype(np.int64)
+    dims = cell.max(axis=0) + 1
+    keys = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
+    ukeys, inv = np.unique(keys, return_inverse=True)
+    kept = _greedy_thin_kernel(pts, inv.astype(np.int64), cell, ukeys, radius, dims)
+    return np.flatnonzero(kept)

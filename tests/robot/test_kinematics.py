@@ -1,0 +1,196 @@
+"""FK against pinocchio's URDF parser; IK round trips; batch/scalar agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from cloudtraj import InputError, Robot, UnreachableError
+from cloudtraj.robot.kinematics import wrap_pi
+
+
+def _ros_chain_urdf(ros_urdf, forearm: float) -> str:
+    """The ROS-Industrial URDF with its forearm set to ``forearm`` metres."""
+    text = ros_urdf.read_text()
+    assert 'xyz="1.392 0 0 "' in text
+    return text.replace('xyz="1.392 0 0 "', f'xyz="{forearm} 0 0 "')
+
+
+def _pin_flange(model, data, q, frame="tool0"):
+    pin.framesForwardKinematics(model, data, q)
+    return data.oMf[model.getFrameId(frame)].homogeneous
+
+
+def test_dh_fk_matches_ros_chain_through_pinocchio(robot, ros_urdf, rng, tmp_path):
+    """Table 6.1 DH with the documented offsets equals the ROS-Industrial chain (1.142 m forearm)."""
+    path = tmp_path / "irb6640_235.urdf"
+    path.write_text(_ros_chain_urdf(ros_urdf, 1.142))
+    model = pin.buildModelFromUrdf(str(path))
+    data = model.createData()
+    idx = [model.joints[model.getJointId(f"joint_{i}")].idx_q for i in range(1, 7)]
+    q = rng.uniform(robot.limits.lower, robot.limits.upper, (200, 6))
+    ours = robot.fk(q)
+    for k in range(len(q)):
+        qp = pin.neutral(model)
+        qp[idx] = q[k]
+        np.testing.assert_allclose(ours[k], _pin_flange(model, data, qp), atol=1e-12)
+
+
+def test_abb_zero_pose(robot):
+    """At q = 0 the lower arm is vertical and the upper arm horizontal along +x."""
+    F = robot.link_frames(np.zeros(6))
+    np.testing.assert_allclose(F[2, :3, 3], [0.32, 0, 0.78], atol=1e-12)  # joint 2
+    np.testing.assert_allclose(F[3, :3, 3], [0.32, 0, 0.78 + 1.075], atol=1e-12)  # joint 3
+    np.testing.assert_allclose(F[-1, :3, 3], [0.32 + 1.142 + 0.2, 0, 0.78 + 1.075 + 0.2], atol=1e-12)
+    # positive q2 tips the lower arm forward (+x)
+    F2 = robot.link_frames(np.array([0, 0.3, 0, 0, 0, 0.0]))
+    assert F2[3, 0, 3] > 0.32 + 0.3
+
+
+def test_urdf_loader_matches_pinocchio(ros_urdf, rng):
+    r = Robot.from_urdf(ros_urdf)
+    assert r.n_joints == 6 and len(r.shapes[3]) == 1 and r.shapes[3][0].kind == "mesh"
+    model = pin.buildModelFromUrdf(str(ros_urdf))
+    data = model.createData()
+    idx = [model.joints[model.getJointId(f"joint_{i}")].idx_q for i in range(1, 7)]
+    q = rng.uniform(r.limits.lower, r.limits.upper, (50, 6))
+    ours = r.fk(q)
+    for k in range(len(q)):
+        qp = pin.neutral(model)
+        qp[idx] = q[k]
+        np.testing.assert_allclose(ours[k], _pin_flange(model, data, qp), atol=1e-12)
+
+
+def test_fk_batch_matches_scalar(robot, rng):
+    q = rng.uniform(-2, 2, (7, 3, 6))
+    batch = robot.fk(q)
+    assert batch.shape == (7, 3, 4, 4)
+    for idx in np.ndindex(7, 3):
+        np.testing.assert_array_equal(batch[idx], robot.fk(q[idx]))
+    frames = robot.link_frames(q)
+    assert frames.shape == (7, 3, 8, 4, 4)
+    np.testing.assert_array_equal(frames[..., -1, :, :], batch)
+
+
+def _configs(robot, rng, n):
+    lo, hi = robot.limits.lower, robot.limits.upper
+    q = rng.uniform(lo, hi, (n, 6))
+    q[: n // 10, 4] = rng.uniform(-1e-7, 1e-7, n // 10)  # wrist singularity q5 ~ 0
+    q[n // 10 : n // 5, 4] = rng.choice([-1e-3, 1e-3], n // 10)
+    for j in range(6):  # at the bounds
+        q[n // 5 + j * 50 : n // 5 + j * 50 + 25, j] = lo[j]
+        q[n // 5 + j * 50 + 25 : n // 5 + (j + 1) * 50, j] = hi[j]
+    return q
+
+
+def test_ik_round_trip(robot, rng):
+    q = _configs(robot, rng, 4000)
+    T = robot.fk(q)
+    sols = robot.ik(T)
+    assert sols.valid.any(-1).all()
+    # every valid solution maps back to the target
+    qs = np.where(sols.valid[..., None], sols.q, 0.0)
+    Ts = robot.fk(qs)
+    err = np.abs(Ts - T[:, None]).max(axis=(-1, -2))
+    assert err[sols.valid].max() < 1e-8
+    # every valid solution is within the bounds
+    assert np.all(sols.q[sols.valid] >= robot.limits.lower - 1e-9)
+    assert np.all(sols.q[sols.valid] <= robot.limits.upper + 1e-9)
+    # the original configuration is among them (up to the wrist's q4 + q6 freedom at q5 = 0)
+    d = np.abs(wrap_pi(sols.q - q[:, None]))
+    reg = np.abs(q[:, 4]) > 1e-2
+    found = np.where(sols.valid, np.max(d, axis=-1), np.inf).min(-1)
+    assert np.all(found[reg] < 1e-6)
+    # nearest solution to the original is the original itself (exact copies, not 2*pi away)
+    qn, ok = robot.ik_nearest_batch(T[reg], q[reg])
+    assert ok.all()
+    np.testing.assert_allclose(qn, q[reg], atol=1e-6)
+
+
+def test_ik_includes_two_pi_copies(robot):
+    q = np.array([0.3, 0.2, -0.4, 2.0, 0.6, 0.7])
+    sols = robot.ik(robot.fk(q))
+    good = sols.q[sols.valid]
+    # q6 = 0.7 - 2 pi is within [-6.28, 6.28] and q4 = 2.0 - 2 pi within [-5.23, 5.23]
+    assert np.any(np.all(np.abs(good - (q + [0, 0, 0, 0, 0, -2 * np.pi])) < 1e-9, axis=1))
+    # but q4 = 2.0 + 2 pi is outside its bounds and must not appear
+    assert not np.any(np.all(np.abs(good - (q + [0, 0, 0, 2 * np.pi, 0, 0])) < 1e-9, axis=1))
+    assert np.any(np.all(np.abs(good - (q + [0, 0, 0, -2 * np.pi, 0, 0])) < 1e-9, axis=1))
+
+
+def test_ik_unreachable(robot):
+    T = np.eye(4)
+    T[:3, 3] = [5.0, 0.0, 1.0]
+    sols = robot.ik(T)
+    assert not sols.valid.any()
+    with pytest.raises(UnreachableError, match="out of reach"):
+        robot.ik_nearest(T, np.zeros(6))
+    q, ok = robot.ik_nearest_batch(T[None], np.zeros((1, 6)))
+    assert not ok[0] and np.isnan(q).all()
+
+
+def test_ik_scalar_and_batch_agree(robot, rng):
+    q = rng.uniform(robot.limits.lower, robot.limits.upper, (20, 6))
+    T = robot.fk(q)
+    sols = robot.ik(T)
+    for k in range(20):
+        one = robot.ik(T[k])
+        np.testing.assert_array_equal(one.valid, sols.valid[k])
+        np.testing.assert_array_equal(one.q[one.valid], sols.q[k][sols.valid[k]])
+
+
+def test_ik_agrees_with_py_opw_kinematics(robot, rng):
+    """An independent OPW implementation (rs-opw-kinematics) finds the same configurations."""
+    opw = pytest.importorskip("py_opw_kinematics")
+    km = opw.KinematicModel(
+        a1=0.32, a2=-0.2, b=0.0, c1=0.78, c2=1.075, c3=1.142, c4=0.2,
+        offsets=(0, 0, -np.pi / 2, 0, 0, 0), flip_axes=(False,) * 6,
+    )
+    ref = opw.Robot(km, degrees=False)
+    q = rng.uniform(-1.0, 1.0, (30, 6))
+    q[:, 4] = np.where(np.abs(q[:, 4]) < 0.1, 0.5, q[:, 4])
+    ours = robot.ik(robot.fk(q))
+    for k in range(30):
+        theirs = np.array(ref.inverse(ref.forward(q[k])))
+        mine = wrap_pi(ours.q[k][ours.valid[k]])
+        for s in theirs:
+            if np.all(s >= robot.limits.lower) and np.all(s <= robot.limits.upper):
+                d = np.abs(wrap_pi(mine - s)).max(axis=1)
+                assert d.min() < 1e-6
+
+
+@pytest.mark.parametrize("bad", [np.zeros(5), np.zeros((3, 7)), [np.nan] * 6, "abc"])
+def test_bad_q(robot, bad):
+    with pytest.raises(InputError, match=r"q (must|contains)"):
+        robot.fk(bad)
+
+
+def test_sincos_kernel_is_one_ulp(rng):
+    from cloudtraj.robot._kernels import sincos
+
+    x = np.concatenate([rng.uniform(-20, 20, 200_000), np.linspace(-7, 7, 100_001)])
+    s = np.empty_like(x)
+    c = np.empty_like(x)
+    sincos(x, s, c)
+    assert np.abs(s - np.sin(x)).max() <= 2.3e-16
+    assert np.abs(c - np.cos(x)).max() <= 2.3e-16
+
+
+def test_compiled_fk_matches_numpy_chain(robot, rng):
+    from cloudtraj.robot.kinematics import forward_chain
+
+    q = rng.uniform(-7, 7, (500, 6))
+    base = robot.fk(np.array([0.3, 0.1, -0.2, 0.5, 0.4, 0.2]))  # any rigid pose
+    ref = forward_chain(robot.placements, robot.axes, robot.flange, q, base)
+    np.testing.assert_allclose(robot.link_frames(q, base), ref, atol=1e-13)
+
+
+def test_compiled_rnea_matches_numpy_rnea(robot, rng):
+    from cloudtraj.robot.dynamics import rnea
+
+    r = robot.with_payload(100.0, [0.1, 0, 0.3], np.diag([3.0, 2.0, 1.0]))
+    q, qd, qdd = (rng.uniform(-3, 3, (200, 6)) for _ in range(3))
+    ref = rnea(r.placements, r.axes, r.flange, *r._dyn_params, q, qd, qdd)
+    np.testing.assert_allclose(r.inverse_dynamics(q, qd, qdd) + r.balancer_torque(q), ref,
+                               rtol=1e-11, atol=1e-8)
