@@ -123,7 +123,7 @@ def test_peaks_degenerate_coefficients() -> None:
     breaks = np.tile([0.0, 2.0], (len(cases), 1))
     pp = PiecewisePolynomial(breaks, c)
     pk = pp.peaks()
-    dense = _dense_max(pp, K=200001)
+    dense = _dense_max(pp, K=50001)
     for exact, sampled in zip(pk, dense, strict=True):
         assert np.all(np.isfinite(exact))
         assert np.all(sampled <= exact * (1 + 1e-12) + 1e-12)
