@@ -1,0 +1,180 @@
+"""CollisionModel against brute-force references (cdist over all transformed points)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import cdist
+from scipy.spatial.transform import Rotation
+
+from cloudtraj import PointCloud
+from cloudtraj.errors import InputError
+from cloudtraj.geometry.collision import CollisionModel
+
+
+def _pose(rng: np.random.Generator, lo: float, hi: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+    T[:3, 3] = rng.uniform(lo, hi, 3)
+    return T
+
+
+def _random_shape(rng: np.random.Generator, spacing: float) -> PointCloud:
+    kind = rng.integers(4)
+    if kind == 0:
+        return PointCloud.box(rng.uniform(0.05, 0.4, 3), spacing)
+    if kind == 1:
+        return PointCloud.cylinder(rng.uniform(0.03, 0.15), rng.uniform(0.05, 0.4), spacing)
+    if kind == 2:
+        return PointCloud.sphere(rng.uniform(0.05, 0.2), spacing)
+    return PointCloud(rng.uniform(-0.15, 0.15, (int(rng.integers(1, 60)), 3)))
+
+
+def _scene(seed: int):
+    rng = np.random.default_rng(seed)
+    sp = 0.04
+    obstacles = []
+    for j in range(int(rng.integers(1, 4))):
+        parts = [
+            _random_shape(rng, sp).transform(_pose(rng, -0.6, 0.6))
+            for _ in range(int(rng.integers(1, 3)))
+        ]
+        obstacles.append((f"m{j}", PointCloud.concatenate(parts)))
+    bodies = [(f"b{k}", _random_shape(rng, sp)) for k in range(int(rng.integers(2, 5)))]
+    nb = len(bodies)
+    self_pairs = [(0, nb - 1)] + ([(1, nb - 1)] if nb > 2 else [])
+    if seed % 2:
+        obstacle_pairs = [(b, j) for b in range(nb) for j in range(len(obstacles)) if (b + j) % 2]
+    else:
+        obstacle_pairs = None
+    margin = float(rng.choice([0.0, 0.02, 0.06]))
+    return rng, obstacles, bodies, self_pairs, obstacle_pairs, margin
+
+
+def _checked(obstacles, bodies, self_pairs, obstacle_pairs):
+    no = len(obstacles)
+    op = obstacle_pairs
+    if op is None:
+        op = [(b, j) for b in range(len(bodies)) for j in range(no)]
+    return [(b, j, False) for b, j in op] + [(a, b, True) for a, b in self_pairs]
+
+
+def _brute(obstacles, bodies, checked, poses, margin):
+    n = len(poses)
+    dmin = np.full(n, np.inf)
+    box_min = np.full(n, np.inf)
+    box_hit = np.zeros(n, bool)
+    for i in range(n):
+        W = [
+            c.points @ poses[i, b, :3, :3].T + poses[i, b, :3, 3] for b, (_, c) in enumerate(bodies)
+        ]
+        for a, j, is_self in checked:
+            other = W[j] if is_self else obstacles[j][1].points
+            dmin[i] = min(dmin[i], cdist(W[a], other).min())
+            alo, ahi = W[a].min(0), W[a].max(0)
+            olo, ohi = other.min(0), other.max(0)
+            box_hit[i] |= bool(np.all((olo - margin <= ahi) & (ohi + margin >= alo)))
+            gap = np.maximum(np.maximum(olo - ahi, alo - ohi), 0.0)
+            box_min[i] = min(box_min[i], float(np.linalg.norm(gap)))
+    return dmin, box_min, box_hit
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_against_brute_force(seed: int) -> None:
+    rng, obstacles, bodies, self_pairs, obstacle_pairs, margin = _scene(seed)
+    model = CollisionModel(
+        obstacles, bodies, self_pairs, obstacle_pairs, margin=margin, resolution=0.03,
+        max_distance=0.2,
+    )  # fmt: skip
+    n = 200
+    poses = np.stack([[_pose(rng, -0.7, 0.7) for _ in bodies] for _ in range(n)])
+    checked = _checked(obstacles, bodies, self_pairs, obstacle_pairs)
+    d, box_min, box_hit = _brute(obstacles, bodies, checked, poses, margin)
+
+    rep = model.check(poses)
+    assert rep.collision.shape == (n,) and rep.pair.shape == (n, 2)
+    np.testing.assert_array_equal(rep.collision, d < margin)  # never missed, never invented
+    exact = d < model.exact_band
+    np.testing.assert_allclose(rep.clearance_m[exact], d[exact], rtol=0, atol=1e-12)
+    capped = np.minimum(d, model.max_distance)
+    err = rep.clearance_m - capped
+    assert err.min() >= -1e-9
+    assert err.max() <= model.tolerance
+    np.testing.assert_array_equal(rep.aabb_collision, box_hit)
+
+    broad = model.check(poses, precise=False)
+    np.testing.assert_array_equal(broad.aabb_collision, box_hit)
+    np.testing.assert_array_equal(broad.collision, box_hit)
+    np.testing.assert_allclose(broad.clearance_m, box_min, rtol=0, atol=1e-12)
+    # boxes are conservative: every precise collision is flagged by the boxes
+    assert not np.any(rep.collision & ~rep.aabb_collision)
+    # the reported pair is the colliding one
+    for i in np.flatnonzero(rep.collision):
+        a = rep.pair[i, 0]
+        names = rep.pair_names(int(i))
+        assert names[0] == bodies[a][0]
+
+
+def test_near_margin_and_pair_codes() -> None:
+    """Two boxes at distances sweeping across the margin; obstacle and self pairs."""
+    sp = 0.02
+    box = PointCloud.box([0.2, 0.2, 0.2], sp)
+    obstacles = [("wall", PointCloud.box([0.1, 1.0, 1.0], sp))]
+    bodies = [("a", box), ("b", box)]
+    margin = 0.05
+    model = CollisionModel(obstacles, bodies, self_pairs=[(0, 1)], margin=margin, resolution=0.02)
+    gaps = np.linspace(0.0, 0.12, 61)
+    poses = np.tile(np.eye(4), (len(gaps), 2, 1, 1))
+    poses[:, 0, 0, 3] = 0.05 + 0.1 + gaps  # wall face at x=0.05, box half size 0.1
+    poses[:, 1, 0, 3] = 10.0  # far away
+    rep = model.check(poses)
+    np.testing.assert_array_equal(rep.collision, gaps < margin - 1e-12)
+    near = gaps < model.exact_band - 1e-9
+    np.testing.assert_allclose(rep.clearance_m[near], gaps[near], atol=1e-12)
+    assert rep.pair_names(0) == ("a", "wall")
+    assert tuple(rep.pair[0]) == (0, 0)
+    # self pair: body b right next to a
+    poses[:, 1, 0, 3] = poses[:, 0, 0, 3] + 0.2 + 0.01
+    rep = model.check(poses)
+    assert rep.collision.all()
+    np.testing.assert_allclose(rep.clearance_m, np.minimum(gaps, 0.01), atol=1e-12)
+    assert tuple(rep.pair[-1]) == (0, 1 + 1)  # code = n_obstacles + body index
+    assert rep.pair_names(len(gaps) - 1) == ("a", "b")
+
+
+def test_no_pairs_and_single_configuration() -> None:
+    bodies = [("a", PointCloud.box([0.1, 0.1, 0.1], 0.05))]
+    model = CollisionModel([], bodies)
+    rep = model.check(np.eye(4)[None])
+    assert rep.collision.tolist() == [False]
+    assert rep.clearance_m[0] == np.inf
+    assert rep.pair_names(0) == ("", "")
+
+
+def test_input_validation() -> None:
+    box = PointCloud.box([0.1, 0.1, 0.1], 0.05)
+    obstacles = [("m", box)]
+    bodies = [("a", box), ("b", box)]
+    model = CollisionModel(obstacles, bodies, resolution=0.05)
+    with pytest.raises(InputError, match=r"shape \(N, 2, 4, 4\)"):
+        model.check(np.zeros((3, 1, 4, 4)))
+    bad = np.tile(np.eye(4), (2, 2, 1, 1))
+    bad[1, 0, 0, 3] = np.nan
+    with pytest.raises(InputError, match="configuration 1, body 0"):
+        model.check(bad)
+    bad[1, 0, 0, 3] = 0.0
+    bad[0, 1, 0, 0] = 2.0
+    with pytest.raises(InputError, match="rigid"):
+        model.check(bad)
+    with pytest.raises(InputError, match="margin"):
+        CollisionModel(obstacles, bodies, margin=-0.1)
+    with pytest.raises(InputError, match="resolution"):
+        CollisionModel(obstacles, bodies, resolution=0)
+    with pytest.raises(InputError, match="self_pairs"):
+        CollisionModel(obstacles, bodies, self_pairs=[(0, 0)])
+    with pytest.raises(InputError, match="self_pairs"):
+        CollisionModel(obstacles, bodies, self_pairs=[(0, 5)])
+    with pytest.raises(InputError, match="obstacle_pairs"):
+        CollisionModel(obstacles, bodies, obstacle_pairs=[(0, 1)])
+    with pytest.raises(InputError, match="PointCloud"):
+        CollisionModel([("m", np.zeros((3, 3)))], bodies)

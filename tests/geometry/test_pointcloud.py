@@ -1,0 +1,229 @@
+"""PointCloud: construction, file round trips, errors, primitives, mesh sampling."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from cloudtraj import PointCloud
+from cloudtraj.errors import InputError, UnitsWarning
+
+
+@pytest.fixture
+def cloud() -> PointCloud:
+    rng = np.random.default_rng(0)
+    return PointCloud(rng.uniform(-1.0, 2.0, (500, 3)))
+
+
+def test_copy_and_readonly() -> None:
+    a = np.zeros((3, 3))
+    c = PointCloud(a)
+    a[0, 0] = 5.0
+    assert c.points[0, 0] == 0.0
+    with pytest.raises(ValueError):
+        c.points[0, 0] = 1.0
+    assert len(c) == 3
+    np.testing.assert_array_equal(c.bounds, np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize(
+    ("name", "kwargs"),
+    [
+        ("a.ply", {"binary": True}),
+        ("a.ply", {"binary": False}),
+        ("a.pcd", {"binary": True}),
+        ("a.pcd", {"binary": False}),
+        ("a.xyz", {}),
+        ("a.txt", {}),
+        ("a.csv", {}),
+        ("a.npy", {}),
+    ],
+)
+def test_round_trip(tmp_path: Path, cloud: PointCloud, name: str, kwargs: dict) -> None:
+    path = tmp_path / name
+    cloud.save(path, **kwargs)
+    back = PointCloud.load(path)
+    np.testing.assert_allclose(back.points, cloud.points, rtol=0, atol=1e-12)
+    assert back.source == str(path)
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_pcd_binary_compressed(tmp_path: Path, cloud: PointCloud) -> None:
+    import pypcd4
+
+    pc = pypcd4.PointCloud.from_points(cloud.points, ("x", "y", "z"), (np.float64,) * 3)
+    pc.save(tmp_path / "c.pcd", encoding=pypcd4.Encoding.BINARY_COMPRESSED)
+    np.testing.assert_array_equal(PointCloud.load(tmp_path / "c.pcd").points, cloud.points)
+
+
+def test_text_variants(tmp_path: Path) -> None:
+    p = tmp_path / "h.csv"
+    p.write_text("X, Y, Z, intensity\n1, 2, 3, 9\n4, 5, 6, 9\n")
+    np.testing.assert_array_equal(PointCloud.load(p).points, [[1, 2, 3], [4, 5, 6]])
+    p = tmp_path / "w.txt"
+    p.write_text("# comment\n1 2 3\n\n4\t5   6\n")
+    np.testing.assert_array_equal(PointCloud.load(p).points, [[1, 2, 3], [4, 5, 6]])
+
+
+def test_save_replaces_atomically(tmp_path: Path, cloud: PointCloud) -> None:
+    path = tmp_path / "a.npy"
+    PointCloud(np.ones((2, 3))).save(path)
+    cloud.save(path)
+    assert len(PointCloud.load(path)) == len(cloud)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npy"]
+
+
+def test_errors(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="empty"):
+        PointCloud(np.zeros((0, 3)))
+    with pytest.raises(InputError, match="shape"):
+        PointCloud(np.zeros((4, 2)))
+    with pytest.raises(InputError, match="NaN or inf"):
+        PointCloud([[0, 0, 0], [np.nan, 0, 0]])
+    with pytest.raises(InputError, match="NaN or inf"):
+        PointCloud([[0, 0, np.inf]])
+    bad = tmp_path / "bad.xyz"
+    bad.write_text("0 0 0\nnan 1 2\n")
+    with pytest.raises(InputError, match=r"bad\.xyz.*NaN"):
+        PointCloud.load(bad)
+    empty = tmp_path / "empty.xyz"
+    empty.write_text("")
+    with pytest.raises(InputError, match=r"empty\.xyz.*empty"):
+        PointCloud.load(empty)
+    unk = tmp_path / "a.las"
+    unk.write_text("x")
+    with pytest.raises(InputError, match=r"a\.las.*unknown file suffix.*\.ply"):
+        PointCloud.load(unk)
+    with pytest.raises(InputError, match="suffix"):
+        PointCloud(np.zeros((1, 3))).save(tmp_path / "a.stl")
+    with pytest.raises(InputError, match="not found"):
+        PointCloud.load(tmp_path / "missing.ply")
+    for name, content in [
+        ("g.ply", b"\x00\x01garbage\xff" * 20),
+        ("g.pcd", b"not a pcd header\n1 2 3\n"),
+        ("g.npy", b"garbage"),
+        ("g.xyz", b"hello world foo\nbar baz qux\n"),
+        ("g.csv", b"1,2\n3,4\n"),
+        ("g.stl", b"garbage"),
+    ]:
+        path = tmp_path / name
+        path.write_bytes(content)
+        kw = {"spacing": 0.1} if name.endswith(".stl") else {}
+        with pytest.raises(InputError, match=name.replace(".", r"\.")):
+            PointCloud.load(path, **kw)
+    np.save(tmp_path / "w.npy", np.zeros((3, 4)))
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        PointCloud.load(tmp_path / "w.npy")
+
+
+def test_units_warning() -> None:
+    with pytest.warns(UnitsWarning, match="millimetres"):
+        PointCloud(np.array([[0, 0, 0], [100.0, 0, 0]]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        PointCloud(np.array([[0, 0, 0], [10.0, 0, 0]]))
+
+
+def test_box_and_cylinder_primitives() -> None:
+    b = PointCloud.box([0.3, 0.2, 0.5], 0.04)
+    np.testing.assert_allclose(b.bounds, [[-0.15, -0.1, -0.25], [0.15, 0.1, 0.25]], atol=1e-15)
+    # every surface point within spacing of a sample: check a dense sample of the mesh
+    mesh = trimesh.creation.box([0.3, 0.2, 0.5])
+    surf, _ = trimesh.sample.sample_surface(mesh, 20000, seed=1)
+    d, _ = cKDTree(b.points).query(surf)
+    assert d.max() <= 0.04
+    T = np.eye(4)
+    T[:3, 3] = [1, 2, 3]
+    np.testing.assert_allclose(
+        PointCloud.box([0.3, 0.2, 0.5], 0.04, T).bounds, b.bounds + [1, 2, 3]
+    )
+    c = PointCloud.cylinder(0.1, 0.4, 0.03, axis="x")
+    np.testing.assert_allclose(c.bounds[:, 0], [-0.2, 0.2])
+    cm = trimesh.creation.cylinder(radius=0.1, height=0.4, sections=256)
+    surf, _ = trimesh.sample.sample_surface(cm, 20000, seed=2)
+    d, _ = cKDTree(c.points[:, [1, 2, 0]]).query(surf)
+    assert d.max() <= 0.03
+    s = PointCloud.sphere(0.2, 0.03)
+    np.testing.assert_allclose(np.linalg.norm(s.points, axis=1), 0.2)
+    np.testing.assert_array_equal(
+        PointCloud.box([1, 1, 1], 0.1).points, PointCloud.box([1, 1, 1], 0.1).points
+    )
+
+
+@pytest.mark.parametrize("kind", ["box", "sphere", "sliver"])
+def test_mesh_sampling_covers_surface(tmp_path: Path, kind: str) -> None:
+    if kind == "box":
+        mesh = trimesh.creation.box([1.0, 0.4, 0.3])
+    elif kind == "sphere":
+        mesh = trimesh.creation.icosphere(2, 0.3)
+    else:
+        mesh = trimesh.Trimesh(
+            vertices=[[0, 0, 0], [1.0, 0, 0], [0.5, 0.01, 0], [0.5, -0.01, 0.0]],
+            faces=[[0, 1, 2], [0, 3, 1]],
+        )
+    spacing = 0.03
+    path = tmp_path / "m.stl"
+    mesh.export(path)
+    s = PointCloud.load(path, spacing=spacing)
+    again = PointCloud.from_mesh(mesh, spacing)
+    np.testing.assert_array_equal(again.points, PointCloud.from_mesh(mesh, spacing).points)
+    assert cKDTree(s.points).query(mesh.vertices)[0].max() <= spacing + 1e-6  # STL is float32
+    tree = cKDTree(again.points)
+    assert tree.query(mesh.vertices)[0].max() <= spacing
+    assert tree.query(mesh.triangles_center)[0].max() <= spacing
+    surf, _ = trimesh.sample.sample_surface(mesh, 20000, seed=3)
+    assert tree.query(surf)[0].max() <= spacing
+    # not wastefully dense: kept points are >= 0.65 * spacing apart
+    assert tree.query(again.points, k=2)[0][:, 1].min() >= 0.65 * spacing - 1e-12
+    with pytest.raises(InputError, match="spacing"):
+        PointCloud.load(path)
+
+
+def test_ply_mesh_needs_spacing(tmp_path: Path) -> None:
+    path = tmp_path / "m.ply"
+    trimesh.creation.box([0.2, 0.2, 0.2]).export(path)
+    with pytest.raises(InputError, match="spacing"):
+        PointCloud.load(path)
+    assert len(PointCloud.load(path, spacing=0.05)) > 8
+
+
+def test_voxel_downsample(cloud: PointCloud) -> None:
+    h = 0.25
+    ds = cloud.voxel_downsample(h)
+    keys = np.floor((ds.points - cloud.points.min(axis=0)) / h).astype(int)
+    assert len(np.unique(keys, axis=0)) == len(ds)
+    d, _ = cKDTree(ds.points).query(cloud.points)
+    assert d.max() <= np.sqrt(3) * h
+    assert len(ds) < len(cloud)
+    np.testing.assert_array_equal(ds.points, cloud.voxel_downsample(h).points)
+    with pytest.raises(InputError, match="spacing"):
+        cloud.voxel_downsample(0.0)
+
+
+def test_transform_concatenate_hull(cloud: PointCloud) -> None:
+    T = np.eye(4)
+    T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    T[:3, 3] = [1, 0, 0]
+    moved = cloud.transform(T)
+    np.testing.assert_allclose(moved.points, cloud.points @ T[:3, :3].T + T[:3, 3])
+    both = PointCloud.concatenate([cloud, moved])
+    assert len(both) == 2 * len(cloud)
+    with pytest.raises(InputError):
+        PointCloud.concatenate([])
+    h = cloud.convex_hull_vertices()
+    assert len(h) < len(cloud)
+    # planar, collinear and single-point clouds
+    rng = np.random.default_rng(4)
+    plane = PointCloud(np.column_stack([rng.random((50, 2)), np.zeros(50)]))
+    line = PointCloud(np.outer(rng.random(20), [1.0, 2.0, 3.0]))
+    point = PointCloud(np.ones((5, 3)))
+    for c in (cloud, plane, line, point):
+        hv = c.convex_hull_vertices()
+        for R in (np.eye(3), T[:3, :3], np.linalg.qr(rng.normal(size=(3, 3)))[0]):
+            np.testing.assert_allclose((hv @ R.T).min(0), (c.points @ R.T).min(0), atol=1e-12)
+            np.testing.assert_allclose((hv @ R.T).max(0), (c.points @ R.T).max(0), atol=1e-12)
