@@ -71,7 +71,10 @@ def sincos(x, s, c):  # pragma: no cover - compiled
         sp = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
         hz = 0.5 * z
         w = 1.0 - hz
-        cp = w + (((1.0 - w) - hz) + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6))))))
+        cp = w + (
+            ((1.0 - w) - hz)
+            + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+        )
         quad = int(k) & 3
         a = cp if quad & 1 else sp
         b = sp if quad & 1 else cp
@@ -123,9 +126,13 @@ def fk_principal(t, ax, sg, flange, base, s, c, out, all_frames):  # pragma: no 
                         out[m, i + 1, r, k] = R[r, k]
         f = n + 1 if all_frames else 0
         for r in range(3):
-            out[m, f, r, 3] = p[r] + R[r, 0] * flange[0, 3] + R[r, 1] * flange[1, 3] + R[r, 2] * flange[2, 3]
+            out[m, f, r, 3] = (
+                p[r] + R[r, 0] * flange[0, 3] + R[r, 1] * flange[1, 3] + R[r, 2] * flange[2, 3]
+            )
             for k in range(3):
-                out[m, f, r, k] = R[r, 0] * flange[0, k] + R[r, 1] * flange[1, k] + R[r, 2] * flange[2, k]
+                out[m, f, r, k] = (
+                    R[r, 0] * flange[0, k] + R[r, 1] * flange[1, k] + R[r, 2] * flange[2, k]
+                )
         for g in range(out.shape[1]):
             out[m, g, 3, 0] = 0.0
             out[m, g, 3, 1] = 0.0

@@ -130,7 +130,11 @@ class IKSolutions(NamedTuple):
     valid: Array
 
 
-_AXES = {"x": np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]]), "y": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]), "z": np.eye(3)}  # noqa: E501
+_AXES = {
+    "x": np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]]),
+    "y": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]),
+    "z": np.eye(3),
+}  # noqa: E501
 
 
 @dataclass(frozen=True)
@@ -376,8 +380,9 @@ class Robot:
         chain.reverse()
         n = len(chain)
         if n != 6:
-            raise InputError(f"expected 6 revolute joints from the root to '{tip}', found {n}",
-                             file=str(p))
+            raise InputError(
+                f"expected 6 revolute joints from the root to '{tip}', found {n}", file=str(p)
+            )
         placements = np.empty((n, 4, 4))
         axes = np.zeros((n, 3))
         names = []
@@ -477,9 +482,7 @@ class Robot:
     def n_joints(self) -> int:
         return int(self.placements.shape[0])
 
-    def with_payload(
-        self, mass: float, com: Any = (0.0, 0.0, 0.0), inertia: Any = None
-    ) -> Robot:
+    def with_payload(self, mass: float, com: Any = (0.0, 0.0, 0.0), inertia: Any = None) -> Robot:
         """A copy carrying a tool and payload on the flange.
 
         Parameters
@@ -531,7 +534,9 @@ class Robot:
             c_last = self.flange[:3, :3] @ pc + self.flange[:3, 3]
             I_last = self.flange[:3, :3] @ pI @ self.flange[:3, :3].T
             m, c, Ic = _dyn.combine_inertias(
-                np.array([mass[-1], pm]), np.stack([com[-1], c_last]), np.stack([inertia[-1], I_last])
+                np.array([mass[-1], pm]),
+                np.stack([com[-1], c_last]),
+                np.stack([inertia[-1], I_last]),
             )
             mass[-1], com[-1], inertia[-1] = m, c, Ic
         return mass, com, inertia

@@ -1,0 +1,440 @@
+"""The workcell: robot with its base pose, tool, machines, stations and collision settings.
+
+Examples
+--------
+>>> from cloudtraj import Workcell
+>>> cell = Workcell.demo()
+>>> q = cell.station_q("M1")            # IK of the M1 station, elbow up, tool down
+>>> rep = cell.check(q[None])           # collision and clearance of that configuration
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cloudtraj._io import load_yaml_model
+from cloudtraj.errors import InputError
+from cloudtraj.robot.model import Robot
+
+Array = NDArray[np.float64]
+
+
+def pose_matrix(xyz: Any, rpy_deg: Any = (0.0, 0.0, 0.0)) -> Array:
+    """A (4, 4) pose from a translation (m) and fixed-axis roll, pitch, yaw (degrees)."""
+    from scipy.spatial.transform import Rotation
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", rpy_deg, degrees=True).as_matrix()
+    T[:3, 3] = xyz
+    return T
+
+
+@dataclass(frozen=True)
+class Tool:
+    """The end-of-arm tool. ``tcp`` (4, 4) is the TCP in the flange frame; ``cloud`` is in
+    the flange frame; ``mass`` kg, ``com`` (3,) m and ``inertia`` (3, 3) kg m^2 about the
+    com, in the flange frame (gripper plus payload)."""
+
+    name: str
+    tcp: Array
+    mass: float
+    com: Array
+    inertia: Array
+    cloud: Any  # PointCloud
+
+
+@dataclass(frozen=True)
+class Machine:
+    """A static machine of the cell; ``cloud`` is in the cell frame."""
+
+    name: str
+    cloud: Any  # PointCloud
+
+
+@dataclass(frozen=True)
+class Station:
+    """A pick or place pose. ``tcp`` (4, 4) in the cell frame, approach offset included."""
+
+    name: str
+    machine: str | None
+    tcp: Array
+
+
+@dataclass(frozen=True)
+class CellCheck:
+    """Collision of a batch of configurations.
+
+    collision : (N,) bool
+    clearance_m : (N,) float, m — minimum distance between robot/tool and machines (and
+        between the tool and the robot's own links) over every checked pair.
+    aabb_collision : (N,) bool — eq. 6.6 alone on the margin-grown boxes.
+    pairs : list of N entries, each ``None`` or the names of the closest colliding pair.
+    """
+
+    collision: Array
+    clearance_m: Array
+    aabb_collision: Array
+    pairs: list[tuple[str, str] | None]
+
+
+class Workcell:
+    """A robot cell. Build with :meth:`from_yaml` or :meth:`demo`.
+
+    Attributes
+    ----------
+    name : str
+    robot : Robot — carries the tool's mass as its payload.
+    base : (4, 4) float — the robot base in the cell frame.
+    tool : Tool
+    machines : list of Machine
+    stations : dict of Station by name
+    spacing : float, m — cloud spacing of every sampled geometry.
+    margin : float, m — clearance margin; closer than this is a collision.
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str,
+        robot: Robot,
+        base: Array,
+        tool: Tool,
+        machines: list[Machine],
+        stations: dict[str, Station],
+        spacing: float,
+        margin: float,
+        source: str = "",
+    ) -> None:
+        self.name = name
+        self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia)
+        self.base = np.asarray(base, dtype=np.float64)
+        self.tool = tool
+        self.machines = machines
+        self.stations = stations
+        self.spacing = float(spacing)
+        self.margin = float(margin)
+        self.source = source
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def demo(cls) -> Workcell:
+        """The built-in reconstruction of the chapter's four-machine cell."""
+        ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
+        with resources.as_file(ref) as path:
+            return cls.from_yaml(path)
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike[str], *, validate: bool = True) -> Workcell:
+        """Load and check a cell file.
+
+        Raises
+        ------
+        InputError
+            A wrong field (named with its path), an unreadable geometry file, a station the
+            robot cannot reach, or a station where the robot is already in collision.
+        """
+        from cloudtraj.workcell.schema import CellSpec
+
+        file = str(path)
+        folder = Path(path).resolve().parent
+        spec = load_yaml_model(CellSpec, path)
+        sp = spec.collision.spacing
+        r = spec.robot
+        if r.urdf is not None:
+            robot = Robot.from_urdf(_resolve(folder, r.urdf, file, "robot.urdf"))
+        elif r.model in (None, "irb6640", "irb6640-235"):
+            robot = Robot.irb6640()
+        else:
+            robot = Robot.from_yaml(_resolve(folder, r.model, file, "robot.model"))
+        t = spec.tool
+        tool_cloud = (
+            _geometry(t.geometry, sp, folder, file, "tool.geometry") if t.geometry else None
+        )
+        tool = Tool(
+            name=t.name,
+            tcp=pose_matrix(t.tcp.xyz, t.tcp.rpy_deg),
+            mass=t.mass,
+            com=np.asarray(t.com),
+            inertia=np.zeros((3, 3)) if t.inertia is None else np.asarray(t.inertia),
+            cloud=tool_cloud,
+        )
+        machines = []
+        for i, m in enumerate(spec.machines):
+            local = _geometry(m.geometry, sp, folder, file, f"machines[{i}].geometry")
+            machines.append(
+                Machine(m.name, local.transform(pose_matrix(m.pose.xyz, m.pose.rpy_deg)))
+            )
+        stations = {}
+        for s in spec.stations:
+            T = pose_matrix(s.tcp.xyz, s.tcp.rpy_deg)
+            T[:3, 3] += np.asarray(s.approach)
+            stations[s.name] = Station(s.name, s.machine, T)
+        cell = cls(
+            name=spec.name,
+            robot=robot,
+            base=pose_matrix(r.base.xyz, r.base.rpy_deg),
+            tool=tool,
+            machines=machines,
+            stations=stations,
+            spacing=sp,
+            margin=spec.collision.margin,
+            source=file,
+        )
+        if validate:
+            cell.validate(file)
+        return cell
+
+    def validate(self, file: str | None = None) -> None:
+        """Every station is reachable and collision-free; raise InputError naming it if not."""
+        names = list(self.stations)
+        for i, name in enumerate(names):
+            ok = self.station_reachable(name)
+            if not ok:
+                p = self.stations[name].tcp[:3, 3]
+                raise InputError(
+                    f"station '{name}' at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach "
+                    f"of {self.robot.name} within its joint bounds",
+                    file=file,
+                    field=f"stations[{i}].tcp",
+                )
+        qs = np.stack([self.station_q(n) for n in names])
+        rep = self.check(qs)
+        for i, name in enumerate(names):
+            if rep.collision[i]:
+                a, b = rep.pairs[i] or ("?", "?")
+                raise InputError(
+                    f"at station '{name}' the robot is already in collision: {a} vs {b}, "
+                    f"clearance {rep.clearance_m[i]:.3f} m < margin {self.margin:.3f} m",
+                    file=file,
+                    field=f"stations[{i}]",
+                )
+
+    # ------------------------------------------------------------------ frames
+    @cached_property
+    def wrist_offset(self) -> Array:
+        """The wrist centre (joint 5's origin) in the flange frame, (3,) m.
+
+        Constant for a spherical wrist; the chapter's "lead point" is the wrist centre.
+        """
+        F = self.robot.link_frames(np.zeros(self.robot.n_joints))
+        return (np.linalg.inv(F[-1]) @ np.append(F[5, :3, 3], 1.0))[:3]
+
+    def flange_from_tcp(self, T_tcp: Any) -> Array:
+        """Flange poses in the robot base frame for TCP poses in the cell frame: (..., 4, 4)."""
+        T = np.asarray(T_tcp, dtype=np.float64)
+        return np.linalg.inv(self.base) @ T @ np.linalg.inv(self.tool.tcp)
+
+    def flange_from_lead(self, lead_xyz: Any, R_flange: Any, lead: str = "wrist") -> Array:
+        """Flange poses (..., 4, 4), base frame, that put the lead point at ``lead_xyz``.
+
+        Parameters
+        ----------
+        lead_xyz : (..., 3) float, m, robot base frame
+        R_flange : (..., 3, 3) float, flange orientation in the base frame
+        lead : ``"wrist"`` (wrist centre, the chapter's reading), ``"flange"`` or ``"tcp"``.
+        """
+        p = np.asarray(lead_xyz, dtype=np.float64)
+        R = np.broadcast_to(np.asarray(R_flange, dtype=np.float64), p.shape[:-1] + (3, 3))
+        off = {"wrist": self.wrist_offset, "flange": np.zeros(3), "tcp": self.tool.tcp[:3, 3]}
+        if lead not in off:
+            raise InputError("lead must be 'wrist', 'flange' or 'tcp'", field="lead", value=lead)
+        T = np.zeros(p.shape[:-1] + (4, 4))
+        T[..., :3, :3] = R
+        T[..., :3, 3] = p - np.einsum("...ij,j->...i", R, off[lead])
+        T[..., 3, 3] = 1.0
+        return T
+
+    def lead_point(self, q: Any, lead: str = "wrist") -> Array:
+        """Lead point positions (..., 3), m, in the robot base frame, for q (..., n)."""
+        F = self.robot.link_frames(q)
+        if lead == "wrist":
+            return F[..., 5, :3, 3]
+        if lead == "flange":
+            return F[..., -1, :3, 3]
+        return (F[..., -1, :, :] @ self.tool.tcp)[..., :3, 3]
+
+    def tcp_positions(self, q: Any) -> Array:
+        """TCP positions (..., 3), m, in the cell frame."""
+        F = self.robot.link_frames(q, self.base)
+        return (F[..., -1, :, :] @ self.tool.tcp)[..., :3, 3]
+
+    def home(self, azimuth: float = 0.0) -> Array:
+        """A reference configuration: elbow up, wrist not flipped, tool pointing down."""
+        q = np.zeros(self.robot.n_joints)
+        q[0] = np.clip(azimuth, self.robot.limits.lower[0], self.robot.limits.upper[0])
+        q[4] = np.pi / 2
+        return q
+
+    def _station_ref(self, name: str) -> Array:
+        T = self.flange_from_tcp(self.station(name).tcp)
+        return self.home(float(np.arctan2(T[1, 3], T[0, 3])))
+
+    def station(self, name: str) -> Station:
+        if name not in self.stations:
+            raise InputError(
+                f"no station named '{name}'; the cell has {', '.join(self.stations)}",
+                field="station",
+                value=name,
+            )
+        return self.stations[name]
+
+    def station_reachable(self, name: str) -> bool:
+        T = self.flange_from_tcp(self.station(name).tcp)
+        return bool(self.robot.ik(T).valid.any())
+
+    def station_q(self, name: str, q_ref: Any = None) -> Array:
+        """Joint configuration (n,) rad at a station: the IK solution nearest ``q_ref``
+        (default: elbow up, tool down, facing the station)."""
+        ref = self._station_ref(name) if q_ref is None else np.asarray(q_ref, dtype=float)
+        return self.robot.ik_nearest(self.flange_from_tcp(self.station(name).tcp), ref)
+
+    # ------------------------------------------------------------------ collision
+    @cached_property
+    def link_clouds(self) -> list[Any]:
+        """Point clouds of the robot's base and links (n + 1), each in its own link frame."""
+        from cloudtraj.geometry.pointcloud import PointCloud
+
+        out = []
+        for k, shapes in enumerate(self.robot.shapes):
+            parts = []
+            for sh in shapes:
+                if sh.kind == "box":
+                    parts.append(PointCloud.box(sh.size, self.spacing, sh.pose))
+                elif sh.kind == "cylinder":
+                    parts.append(
+                        PointCloud.cylinder(sh.size[0], sh.size[1], self.spacing, sh.pose, axis="z")
+                    )
+                else:
+                    import trimesh
+
+                    mesh = trimesh.load(sh.path, force="mesh")
+                    mesh.apply_scale(sh.scale)
+                    parts.append(PointCloud.from_mesh(mesh, self.spacing).transform(sh.pose))
+            out.append(PointCloud.concatenate(parts) if parts else None)
+            del k
+        return out
+
+    @cached_property
+    def collision_model(self) -> Any:
+        """The cell's :class:`~cloudtraj.geometry.collision.CollisionModel`, built once.
+
+        Bodies: links 1..n that have geometry, then the tool. Obstacles: the machines, then
+        the robot's base. Pairs: every body vs every machine; every body but link 1 vs the
+        base; the tool vs the robot's links 1..n-2 (not the wrist and flange it sits on).
+        """
+        from cloudtraj.geometry.collision import CollisionModel
+
+        n = self.robot.n_joints
+        clouds = self.link_clouds
+        bodies, self._body_frames = [], []
+        for k in range(1, n + 1):
+            if clouds[k] is not None:
+                bodies.append((self.robot.link_names[k], clouds[k]))
+                self._body_frames.append(k)
+        tool_idx = None
+        if self.tool.cloud is not None:
+            tool_idx = len(bodies)
+            bodies.append((self.tool.name, self.tool.cloud))
+            self._body_frames.append(n + 1)
+        obstacles = [(m.name, m.cloud) for m in self.machines]
+        base_idx = None
+        if clouds[0] is not None:
+            base_idx = len(obstacles)
+            obstacles.append((self.robot.link_names[0], clouds[0].transform(self.base)))
+        pairs = []
+        for b in range(len(bodies)):
+            for o in range(len(self.machines)):
+                pairs.append((b, o))
+            if base_idx is not None and self._body_frames[b] > 1:
+                pairs.append((b, base_idx))
+        self_pairs = []
+        if tool_idx is not None:
+            for b in range(tool_idx):
+                if self._body_frames[b] <= n - 2:
+                    self_pairs.append((tool_idx, b))
+        return CollisionModel(
+            obstacles,
+            bodies,
+            self_pairs=self_pairs,
+            obstacle_pairs=pairs,
+            margin=self.margin,
+            resolution=self.spacing,
+        )
+
+    def body_poses(self, q: Any) -> Array:
+        """Poses (..., B, 4, 4) of the collision bodies (links, then tool) in the cell frame."""
+        model = self.collision_model
+        del model
+        F = self.robot.link_frames(q, self.base)
+        return F[..., self._body_frames, :, :]
+
+    def check(self, q: Any, precise: bool = True) -> CellCheck:
+        """Collision and clearance of configurations.
+
+        Parameters
+        ----------
+        q : (N, n) float, rad
+        precise : bool
+            False gives eq. 6.6 alone (axis-aligned boxes of the clouds, grown by the margin).
+
+        Returns
+        -------
+        CellCheck
+        """
+        qa = np.asarray(q, dtype=np.float64)
+        if qa.ndim != 2 or qa.shape[1] != self.robot.n_joints:
+            raise InputError(f"q must have shape (N, {self.robot.n_joints}), got {qa.shape}")
+        rep = self.collision_model.check(self.body_poses(qa), precise=precise)
+        pairs: list[tuple[str, str] | None] = [
+            rep.pair_names(i) if rep.collision[i] else None for i in range(len(qa))
+        ]
+        return CellCheck(rep.collision, rep.clearance_m, rep.aabb_collision, pairs)
+
+    def __repr__(self) -> str:
+        return (
+            f"Workcell({self.name!r}: {self.robot.name}, {len(self.machines)} machines, "
+            f"stations {list(self.stations)})"
+        )
+
+
+def _resolve(folder: Path, name: str, file: str, field: str) -> Path:
+    p = Path(name)
+    p = p if p.is_absolute() else folder / p
+    if not p.is_file():
+        raise InputError("file not found", file=file, field=field, value=str(p))
+    return p
+
+
+def _geometry(parts: Any, spacing: float, folder: Path, file: str, field: str) -> Any:
+    """Sample a list of PartSpec into one PointCloud in the owner's frame."""
+    from cloudtraj.geometry.pointcloud import PointCloud
+
+    clouds = []
+    for i, part in enumerate(parts):
+        where = f"{field}[{i}]"
+        if part.box is not None:
+            P = pose_matrix(part.box.pose.xyz, part.box.pose.rpy_deg)
+            clouds.append(PointCloud.box(part.box.size, spacing, P))
+        elif part.cylinder is not None:
+            c = part.cylinder
+            P = pose_matrix(c.pose.xyz, c.pose.rpy_deg)
+            clouds.append(PointCloud.cylinder(c.radius, c.length, spacing, P, axis=c.axis))
+        else:
+            fs = part.mesh if part.mesh is not None else part.cloud
+            assert fs is not None  # guaranteed by the schema
+            path = _resolve(folder, fs.path, file, where + (".mesh" if part.mesh else ".cloud"))
+            try:
+                cl = PointCloud.load(path, spacing=spacing)
+            except InputError as exc:
+                raise InputError(exc.reason, file=file, field=where, value=str(path)) from None
+            S = np.diag([fs.scale, fs.scale, fs.scale, 1.0])
+            clouds.append(cl.transform(pose_matrix(fs.pose.xyz, fs.pose.rpy_deg) @ S))
+    return PointCloud.concatenate(clouds)

@@ -1,0 +1,132 @@
+"""Pydantic schema of a workcell file (YAML). ``data/demo_cell.yaml`` is a complete example.
+
+Units: m, kg, degrees only in ``rpy_deg`` fields (roll, pitch, yaw about fixed x, y, z).
+Relative paths are taken from the folder of the cell file.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class PoseSpec(_Strict):
+    """A rigid pose: translation ``xyz`` (m) and fixed-axis roll, pitch, yaw (degrees)."""
+
+    xyz: Vec3 = (0.0, 0.0, 0.0)
+    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+
+
+class BoxSpec(_Strict):
+    size: Vec3
+    pose: PoseSpec = PoseSpec()
+
+    @field_validator("size")
+    @classmethod
+    def _positive(cls, v: Vec3) -> Vec3:
+        if min(v) <= 0:
+            raise ValueError("every box size must be > 0 m")
+        return v
+
+
+class CylinderSpec(_Strict):
+    radius: float = Field(gt=0)
+    length: float = Field(gt=0)
+    axis: Literal["x", "y", "z"] = "z"
+    pose: PoseSpec = PoseSpec()
+
+
+class FileSpec(_Strict):
+    path: str
+    pose: PoseSpec = PoseSpec()
+    scale: float = Field(default=1.0, gt=0)
+
+
+class PartSpec(_Strict):
+    """One part of a geometry: exactly one of ``box``, ``cylinder``, ``mesh`` or ``cloud``."""
+
+    name: str | None = None
+    box: BoxSpec | None = None
+    cylinder: CylinderSpec | None = None
+    mesh: FileSpec | None = None
+    cloud: FileSpec | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> PartSpec:
+        given = [k for k in ("box", "cylinder", "mesh", "cloud") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of 'box', 'cylinder', 'mesh' or 'cloud'")
+        return self
+
+
+class RobotRef(_Strict):
+    """``model`` is a built-in name (``irb6640``) or a robot YAML file; ``urdf`` a URDF file."""
+
+    model: str | None = "irb6640"
+    urdf: str | None = None
+    base: PoseSpec = PoseSpec()
+
+
+class ToolSpec(_Strict):
+    name: str = "tool"
+    tcp: PoseSpec
+    mass: float = Field(ge=0)
+    com: Vec3 = (0.0, 0.0, 0.0)
+    inertia: tuple[Vec3, Vec3, Vec3] | None = None
+    geometry: list[PartSpec] = []
+
+
+class MachineSpec(_Strict):
+    name: str
+    pose: PoseSpec = PoseSpec()
+    geometry: list[PartSpec] = Field(min_length=1)
+
+
+class StationSpec(_Strict):
+    """Where the tool picks or places: the TCP pose in the cell frame.
+
+    ``approach`` (m, cell frame) is the stand-off the chapter applies: the TCP goal is the
+    machine's pick point offset by the tool's dimensions, so that the tool rests clear of
+    the machine at the endpoints. The robot plans to ``tcp.xyz + approach``.
+    """
+
+    name: str
+    machine: str | None = None
+    tcp: PoseSpec
+    approach: Vec3 = (0.0, 0.0, 0.0)
+
+
+class CollisionSpec(_Strict):
+    spacing: float = Field(default=0.03, gt=0, le=0.5)
+    margin: float = Field(default=0.02, ge=0, le=1.0)
+
+
+class CellSpec(_Strict):
+    name: str = "workcell"
+    robot: RobotRef = RobotRef()
+    tool: ToolSpec
+    machines: list[MachineSpec] = []
+    stations: list[StationSpec] = Field(min_length=1)
+    collision: CollisionSpec = CollisionSpec()
+
+    @model_validator(mode="after")
+    def _names(self) -> CellSpec:
+        mnames = [m.name for m in self.machines]
+        if len(set(mnames)) != len(mnames):
+            raise ValueError("machine names must be unique")
+        snames = [s.name for s in self.stations]
+        if len(set(snames)) != len(snames):
+            raise ValueError("station names must be unique")
+        for s in self.stations:
+            if s.machine is not None and s.machine not in mnames:
+                raise ValueError(
+                    f"station '{s.name}' names machine '{s.machine}', which is not defined"
+                )
+        return self
