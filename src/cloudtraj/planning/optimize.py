@@ -1,0 +1,186 @@
+"""The solvers: pymoo's GA (feasibility first) or NSGA-II, then a local pattern search.
+
+The population is evaluated as one batch per generation through :class:`PlanProblem`.
+Randomness is pymoo's, seeded by ``seed``; the result is bit-for-bit reproducible.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cloudtraj.planning.problem import PlanProblem
+
+Array = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+#: Called once a generation with (generation, n_generations, best objective, feasible yet).
+Progress = Callable[[int, int, float, bool], None]
+
+
+@dataclass
+class Search:
+    """What a search found. ``x`` (n_var,) best candidate; ``front`` (M, n_var) for Pareto."""
+
+    x: Array
+    front: Array | None
+    generations: int
+    interrupted: bool
+
+
+def _violation(G: Array) -> Array:
+    return np.maximum(G, 0.0).sum(axis=-1)
+
+
+def better(F: Array, G: Array) -> int:
+    """Index of the best candidate under feasibility first: least violation, then least F."""
+    cv = _violation(G)
+    order = np.lexsort((F, cv))
+    return int(order[0])
+
+
+def _pymoo_problem(problem: PlanProblem, n_obj: int) -> Any:
+    from pymoo.core.problem import Problem
+
+    class _P(Problem):  # type: ignore[misc]
+        def __init__(self) -> None:
+            super().__init__(
+                n_var=problem.n_var,
+                n_obj=n_obj,
+                n_ieq_constr=problem.n_constr,
+                xl=problem.xl,
+                xu=problem.xu,
+            )
+
+        def _evaluate(self, X: Array, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
+            r = problem.evaluate(X)
+            out["F"] = r["F"][:, None] if n_obj == 1 else np.stack([r["time"], r["jerk"]], axis=1)
+            out["G"] = r["G"]
+
+    return _P()
+
+
+def genetic_search(
+    problem: PlanProblem,
+    *,
+    pop_size: int,
+    generations: int,
+    seed: int,
+    pareto: bool = False,
+    progress: Progress | None = None,
+) -> Search:
+    """Run the GA (or NSGA-II when ``pareto``) with an ask/tell loop; Ctrl-C stops it early."""
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.algorithms.soo.nonconvex.ga import GA
+    from pymoo.core.population import Population
+    from pymoo.termination import get_termination
+
+    pm = _pymoo_problem(problem, 2 if pareto else 1)
+    # Seed the population with the straight joint-space candidate so that the search starts
+    # from a known point as well as from random ones.
+    rng = np.random.default_rng(seed)
+    X0 = rng.uniform(problem.xl, problem.xu, (pop_size, problem.n_var))
+    seeds = problem.seeds()[:pop_size]
+    X0[: len(seeds)] = seeds
+    sampling = Population.new("X", X0)
+    algo = (NSGA2 if pareto else GA)(
+        pop_size=pop_size, sampling=sampling, eliminate_duplicates=True
+    )
+    algo.setup(pm, termination=get_termination("n_gen", generations), seed=seed, verbose=False)
+    gen = 0
+    interrupted = False
+    try:
+        while algo.has_next():
+            pop = algo.ask()
+            algo.evaluator.eval(pm, pop)
+            algo.tell(infills=pop)
+            gen += 1
+            if progress is not None:
+                opt = algo.opt
+                f = float(np.min(opt.get("F")[:, 0])) if len(opt) else float("nan")
+                feas = bool(np.any(opt.get("feasible"))) if len(opt) else False
+                progress(gen, generations, f, feas)
+    except KeyboardInterrupt:
+        interrupted = True
+        log.warning("interrupted after %d generations; returning the best so far", gen)
+    pop = algo.pop if algo.pop is not None else algo.opt
+    opt = algo.opt
+    if pareto:
+        feas = opt.get("feasible")[:, 0]
+        front = opt.get("X")[feas] if np.any(feas) else opt.get("X")
+        r = problem.evaluate(pop.get("X"))
+        best = pop.get("X")[better(r["F"], r["G"])]
+        return Search(best, front, gen, interrupted)
+    X = np.vstack([opt.get("X"), pop.get("X")])
+    r = problem.evaluate(X)
+    return Search(X[better(r["F"], r["G"])], None, gen, interrupted)
+
+
+def pattern_search(
+    problem: PlanProblem, x: Array, *, iterations: int = 40, step: float = 0.05
+) -> Array:
+    """Deterministic compass search from ``x`` under feasibility first.
+
+    Each iteration polls the 2 n_var points ``x +- step * (xu - xl) e_k`` as one batch, moves
+    to the best improving one, and halves the step when none improves.
+    """
+    span = problem.xu - problem.xl
+    r = problem.evaluate(x[None])
+    fx, gx = r["F"][0], r["G"][0]
+    h = step
+    eye = np.eye(problem.n_var)
+    for _ in range(iterations):
+        cand = np.concatenate([x + h * span * eye, x - h * span * eye])
+        cand = np.clip(cand, problem.xl, problem.xu)
+        rc = problem.evaluate(cand)
+        k = better(rc["F"], rc["G"])
+        cv_new, cv_old = _violation(rc["G"][k]), _violation(gx)
+        if cv_new < cv_old or (cv_new == cv_old and rc["F"][k] < fx):
+            x, fx, gx = cand[k], rc["F"][k], rc["G"][k]
+        else:
+            h *= 0.5
+            if h < 1e-4:
+                break
+    return x
+
+
+def time_scale(problem: PlanProblem, x: Array) -> Array:
+    """Optimal uniform time scaling of candidate ``x`` along its own joint-space path.
+
+    Scaling every interval by ``s`` keeps the path (so its collisions) and maps the time to
+    ``s T`` and the jerk integral to ``J / s^5``: eq. 6.2 is least at
+    ``s* = ((1 - α) 5 J / (α N T))^(1/6)``. Velocity and acceleration need ``s >= r_v`` and
+    ``s >= sqrt(r_a)`` (their peak ratios); torque is checked and s raised by 5 % steps until
+    it holds. The scaled candidate replaces ``x`` only if it is no worse under feasibility first.
+    """
+    r = problem.evaluate(x[None])
+    T, J = float(r["time"][0]), float(r["jerk"][0])
+    d = problem.decode(x[None])
+    pk = d.traj.peaks()
+    lim = problem.robot.limits
+    s_v = float(np.max(pk.qd / lim.velocity))
+    s_a = float(np.sqrt(np.max(pk.qdd / lim.acceleration)))
+    a = problem.alpha
+    s_opt = np.inf if a == 0 else ((1 - a) * 5 * J / (a * problem.n * T)) ** (1 / 6)
+    n_w = problem.p + 1
+    w = x[-n_w:]
+    s_hi = float(np.min(problem.xu[-n_w:] / w))
+    s_lo = float(np.max(problem.xl[-n_w:] / w))
+    scale = float(np.clip(max(s_opt, s_v, s_a), s_lo, s_hi))
+    best = x
+    for _ in range(20):
+        y = x.copy()
+        y[-n_w:] = w * scale
+        ry = problem.evaluate(y[None])
+        cv_y, cv_x = _violation(ry["G"][0]), _violation(r["G"][0])
+        if ry["G"][0][4] <= 0 or scale >= s_hi:
+            if cv_y < cv_x or (cv_y == cv_x and ry["F"][0] <= r["F"][0]):
+                best = y
+            break
+        scale = min(scale * 1.05, s_hi)
+    return best

@@ -1,0 +1,287 @@
+"""The planning problem of the chapter (eq. 6.2-6.6), decoded and evaluated a population at a time.
+
+Decision vector, per candidate (shape (n_var,)):
+
+* ``quintic``: ``[T]`` — the original rest-to-rest trajectory, only its duration is free;
+* ``quintic-via`` / ``sextic-via``: ``[x, y, z, w1, w2]`` — the lead point's via-point (m,
+  robot base frame) and the two intervals (s), start to via and via to goal;
+* ``bspline``: ``[x1, y1, z1, ..., xp, yp, zp, w1, ..., w_{p+1}]``.
+
+The lead point is the wrist centre by default (the chapter's "last joint"; Tables 6.2 and
+6.3's via-points are all reachable as wrist-centre positions with the tool down, while
+three of the five are out of reach as flange positions). The flange orientation at via-point
+i of p is the spherical interpolation (slerp) of the start and goal orientations at
+``s = i / (p + 1)``, so the tool turns evenly from pick to place.
+
+Constraints (pymoo's rule: g > 0 is violated), each a normalized violation:
+
+0. reach: 1 per via-point with no IK solution within the position bounds;
+1. position bounds, on samples: max over joints and time of the excess over the bound / span;
+2. velocity (eq. 6.3), exact peak / limit - 1;  3. acceleration (eq. 6.4), exact;
+4. torque (eq. 6.5), on samples, through inverse dynamics with the tool and payload;
+5. collision (eq. 6.6 and the precise phase): (margin + sweep - clearance) / margin_scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cloudtraj.errors import InputError
+from cloudtraj.trajectory.piecewise import PiecewisePolynomial
+
+Array = NDArray[np.float64]
+
+PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
+CONSTRAINTS = ("reach", "position", "velocity", "acceleration", "torque", "collision")
+
+
+def n_via_for(profile: str, n_via: int) -> int:
+    if profile not in PROFILES:
+        raise InputError(
+            f"unknown profile; expected one of {', '.join(PROFILES)}",
+            field="profile",
+            value=profile,
+        )
+    if profile == "quintic":
+        return 0
+    if profile in ("quintic-via", "sextic-via"):
+        return 1
+    if n_via < 1:
+        raise InputError("a B-spline needs at least 1 via-point", field="n_via", value=n_via)
+    return int(n_via)
+
+
+def slerp(R0: Array, R1: Array, s: Array) -> Array:
+    """Rotations (len(s), 3, 3) along the geodesic from R0 to R1 at fractions s."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    rots = Rotation.from_matrix(np.stack([R0, R1]))
+    return Slerp([0.0, 1.0], rots)(np.asarray(s)).as_matrix()
+
+
+@dataclass
+class Decoded:
+    """A decoded population (pop = batch size).
+
+    xyz : (pop, p, 3) via-points, m;  w : (pop, p + 1) intervals, s;
+    q_via : (pop, p, n) rad (NaN where unreachable);  reach_ok : (pop, p) bool;
+    traj : PiecewisePolynomial with batch shape (pop,)
+    """
+
+    xyz: Array
+    w: Array
+    q_via: Array
+    reach_ok: Array
+    traj: PiecewisePolynomial
+
+
+class PlanProblem:
+    """Decode and evaluate candidate trajectories for one transfer.
+
+    Parameters
+    ----------
+    cell : Workcell
+    q_start, q_goal : (n,) float, rad
+    profile : str, one of PROFILES
+    n_via : int, via-points of the B-spline
+    alpha : float in [0, 1], eq. 6.2's weight of time
+    dt : float, s — sample step of the torque, position and collision constraints
+    lead : "wrist" | "flange" | "tcp"
+    via_box : (2, 3) float, m — bounds of the via-points in the robot base frame
+    w_bounds : (2,) float, s — bounds of each interval
+    """
+
+    def __init__(
+        self,
+        cell: Any,
+        q_start: Array,
+        q_goal: Array,
+        *,
+        profile: str,
+        n_via: int,
+        alpha: float,
+        dt: float,
+        lead: str,
+        via_box: Array,
+        w_bounds: tuple[float, float],
+        precise: bool = True,
+        collision: bool = True,
+    ) -> None:
+        if not 0.0 <= alpha <= 1.0:
+            raise InputError("alpha must lie in [0, 1]", field="alpha", value=alpha)
+        if not dt > 0:
+            raise InputError("dt must be > 0 s", field="dt", value=dt)
+        self.cell = cell
+        self.robot = cell.robot
+        self.q_start = np.asarray(q_start, dtype=float)
+        self.q_goal = np.asarray(q_goal, dtype=float)
+        self.profile = profile
+        self.p = n_via_for(profile, n_via)
+        self.alpha = float(alpha)
+        self.dt = float(dt)
+        self.lead = lead
+        self.precise = precise
+        self.collision = collision
+        self.n = self.robot.n_joints
+        F0 = self.robot.fk(self.q_start)
+        F1 = self.robot.fk(self.q_goal)
+        s = np.arange(1, self.p + 1) / (self.p + 1)
+        self.R_via = slerp(F0[:3, :3], F1[:3, :3], s) if self.p else np.zeros((0, 3, 3))
+        self.via_box = np.asarray(via_box, dtype=float)
+        self.w_bounds = (float(w_bounds[0]), float(w_bounds[1]))
+        lo = [*np.tile(self.via_box[0], self.p), *[self.w_bounds[0]] * (self.p + 1)]
+        hi = [*np.tile(self.via_box[1], self.p), *[self.w_bounds[1]] * (self.p + 1)]
+        self.xl = np.asarray(lo, dtype=float)
+        self.xu = np.asarray(hi, dtype=float)
+        self.n_var = self.xl.size
+        self.n_constr = len(CONSTRAINTS)
+        self.evaluations = 0
+        lim = self.robot.limits
+        self._span = lim.upper - lim.lower
+
+    # ------------------------------------------------------------------ decoding
+    def split(self, X: Array) -> tuple[Array, Array]:
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        xyz = X[:, : 3 * self.p].reshape(len(X), self.p, 3)
+        w = X[:, 3 * self.p :]
+        return xyz, w
+
+    def decode(self, X: Array) -> Decoded:
+        from cloudtraj.trajectory.bspline import QuinticBSpline
+        from cloudtraj.trajectory.profiles import Quintic, SexticVia, TwoQuintics
+
+        xyz, w = self.split(X)
+        pop = len(w)
+        q_via = np.empty((pop, self.p, self.n))
+        reach = np.ones((pop, self.p), dtype=bool)
+        ref = np.broadcast_to(self.q_start, (pop, self.n))
+        for i in range(self.p):
+            T = self.cell.flange_from_lead(xyz[:, i], self.R_via[i], self.lead)
+            q, ok = self.robot.ik_nearest_batch(T, ref)
+            q_via[:, i] = q
+            reach[:, i] = ok
+            # keep the branch: the next via-point's reference is this one (or the start)
+            ref = np.where(ok[:, None], q, ref)
+        # unreachable via-points are replaced by the straight-line joint interpolation, so the
+        # candidate still has a trajectory (penalised by the reach constraint)
+        for i in range(self.p):
+            s = (i + 1) / (self.p + 1)
+            fill = self.q_start + s * (self.q_goal - self.q_start)
+            q_via[:, i] = np.where(reach[:, i, None], q_via[:, i], fill)
+        q0 = np.broadcast_to(self.q_start, (pop, self.n))
+        q1 = np.broadcast_to(self.q_goal, (pop, self.n))
+        traj: PiecewisePolynomial
+        if self.profile == "quintic":
+            traj = Quintic(q0, q1, w[:, 0])
+        elif self.profile == "quintic-via":
+            traj = TwoQuintics(q0, q_via[:, 0], q1, w[:, 0], w[:, 0] + w[:, 1])
+        elif self.profile == "sextic-via":
+            traj = SexticVia(q0, q_via[:, 0], q1, w[:, 0] + w[:, 1], w[:, 0])
+        else:
+            wp = np.concatenate([q0[:, None], q_via, q1[:, None]], axis=1)
+            traj = QuinticBSpline.from_intervals(wp, w)
+        return Decoded(xyz, w, q_via, reach, traj)
+
+    # ------------------------------------------------------------------ evaluation
+    def objective_terms(self, traj: PiecewisePolynomial) -> tuple[Array, Array]:
+        """(time, jerk) per candidate: Σ w_i (s) and Σ_j ∫ q⃛_j² dt (rad²/s⁵)."""
+        return traj.duration, traj.jerk_integral().sum(axis=-1)
+
+    def objective(self, time: Array, jerk: Array) -> Array:
+        """Eq. 6.2: α N Σ w_i + (1 − α) Σ_j ∫ q⃛_j² dt."""
+        return self.alpha * self.n * time + (1.0 - self.alpha) * jerk
+
+    def evaluate(self, X: Array) -> dict[str, Array]:
+        """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var)."""
+        d = self.decode(X)
+        pop = len(d.w)
+        self.evaluations += pop
+        time, jerk = self.objective_terms(d.traj)
+        lim = self.robot.limits
+        G = np.zeros((pop, self.n_constr))
+        G[:, 0] = (~d.reach_ok).sum(axis=1).astype(float)
+        pk = d.traj.peaks()
+        G[:, 2] = np.max(pk.qd / lim.velocity, axis=-1) - 1.0
+        G[:, 3] = np.max(pk.qdd / lim.acceleration, axis=-1) - 1.0
+        t = d.traj.t_grid(self.dt)  # (pop, K)
+        s = d.traj.sample(t)
+        over = np.maximum(s.q - lim.upper, lim.lower - s.q) / self._span
+        G[:, 1] = over.max(axis=(1, 2))
+        K = t.shape[1]
+        flat = lambda a: a.reshape(pop * K, self.n)  # noqa: E731
+        tau = self.robot.inverse_dynamics(flat(s.q), flat(s.qd), flat(s.qdd))
+        G[:, 4] = (np.abs(tau) / lim.torque).max(axis=1).reshape(pop, K).max(axis=1) - 1.0
+        if not self.collision:
+            G[:, 5] = -1.0
+            F = self.objective(time, jerk)
+            return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": np.full(pop, np.nan)}
+        rep = self.cell.check(flat(s.q), precise=self.precise)
+        clear = rep.clearance_m.reshape(pop, K)
+        # Between two samples a body point moves at most about the TCP's displacement (the
+        # tool is the farthest body from the base); half of it is added to the margin so that
+        # a contact between samples is not missed. The dense 1 ms check has the last word.
+        tcp = self.cell.tcp_positions(s.q)  # (pop, K, 3)
+        sweep = 0.5 * np.linalg.norm(np.diff(tcp, axis=1), axis=-1).max(axis=1)
+        need = self.cell.margin + sweep
+        G[:, 5] = (need - clear.min(axis=1)) / 0.05
+        coll = rep.collision.reshape(pop, K).any(axis=1)
+        G[:, 5] = np.where(coll, np.maximum(G[:, 5], 1e-3), G[:, 5])
+        F = self.objective(time, jerk)
+        return {
+            "F": F,
+            "G": G,
+            "time": time,
+            "jerk": jerk,
+            "clearance": clear.min(axis=1),
+        }
+
+    def seeds(self) -> Array:
+        """Structured starting candidates (k, n_var): the straight joint-space line, and
+        detours with its via-points lifted by 0.2-0.6 m and pulled 0.3-0.6 m towards the
+        robot's axis, each at the line's timing and at 1.5 times it."""
+        base = self.x0()
+        if not self.p:
+            return np.stack([base, np.clip(base * 1.5, self.xl, self.xu)])
+        xyz, w = self.split(base)
+        out = [base]
+        for dz, pull in (
+            (0.2, 0.0),
+            (0.4, 0.0),
+            (0.6, 0.0),
+            (0.0, 0.3),
+            (0.3, 0.3),
+            (0.0, 0.6),
+            (0.3, 0.6),
+        ):
+            v = xyz[0].copy()
+            v[:, 2] += dz
+            r = np.linalg.norm(v[:, :2], axis=1, keepdims=True)
+            v[:, :2] *= np.maximum(r - pull, 0.3) / np.maximum(r, 1e-9)
+            for scale in (1.0, 1.5):
+                out.append(np.concatenate([v.ravel(), w[0] * scale]))
+        return np.clip(np.stack(out), self.xl, self.xu)
+
+    def x0(self) -> Array:
+        """A sound initial candidate: via-points on the joint-space line, slow feasible timing."""
+        lim = self.robot.limits
+        dq = np.abs(self.q_goal - self.q_start)
+        T = float(
+            np.max(
+                np.maximum.reduce(
+                    [1.875 * dq / lim.velocity, np.sqrt(5.7735 * dq / lim.acceleration)]
+                )
+            )
+        )
+        T = max(T * 1.2, self.w_bounds[0] * (self.p + 1))
+        xyz = []
+        for i in range(self.p):
+            s = (i + 1) / (self.p + 1)
+            q = self.q_start + s * (self.q_goal - self.q_start)
+            xyz.append(self.cell.lead_point(q, self.lead))
+        w = np.full(self.p + 1, T / (self.p + 1))
+        x = np.concatenate([np.ravel(xyz), w]) if self.p else w
+        return np.clip(x, self.xl, self.xu)

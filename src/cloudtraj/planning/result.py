@@ -1,0 +1,139 @@
+"""The result record of a plan, its JSON and its sampled CSV."""
+
+from __future__ import annotations
+
+import enum
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cloudtraj._io import atomic_write_text
+
+Array = NDArray[np.float64]
+
+
+class PlanStatus(str, enum.Enum):
+    """How a plan ended."""
+
+    FEASIBLE = "feasible"
+    INFEASIBLE = "infeasible"
+    INTERRUPTED = "interrupted"
+
+
+def _clean(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    if isinstance(x, enum.Enum):
+        return x.value
+    return x
+
+
+@dataclass
+class PlanResult:
+    """One planned transfer. Units: s, rad, m, N m; ratios are peak / limit per joint.
+
+    ``trajectory`` is the joint-space profile (``sample(t)`` gives q, q', q'', q''').
+    ``front`` holds the Pareto front (time s, jerk) rows when planned with ``pareto=True``.
+    """
+
+    status: PlanStatus
+    message: str
+    profile: str
+    alpha: float
+    start: str
+    goal: str
+    execution_time_s: float
+    jerk_integral: float
+    objective: float
+    via_points_xyz: Array
+    via_points_q: Array
+    segment_times_s: Array
+    velocity_ratio: Array
+    acceleration_ratio: Array
+    torque_ratio: Array
+    min_clearance_m: float
+    collision_free: bool
+    feasible: bool
+    tcp_path_length_m: float
+    evaluations: int
+    wall_time_s: float
+    seed: int
+    trajectory: Any = field(repr=False, default=None)
+    lead: str = "wrist"
+    cell: str = ""
+    violations: list[str] = field(default_factory=list)
+    front: Array | None = None
+    front_x: Array | None = field(default=None, repr=False)
+    generations: int = 0
+    output_dt: float = 0.01
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {
+            "status": self.status,
+            "message": self.message,
+            "cell": self.cell,
+            "start": self.start,
+            "goal": self.goal,
+            "profile": self.profile,
+            "alpha": self.alpha,
+            "lead_point": self.lead,
+            "execution_time_s": self.execution_time_s,
+            "jerk_integral": self.jerk_integral,
+            "objective": self.objective,
+            "via_points_xyz": self.via_points_xyz,
+            "via_points_q": self.via_points_q,
+            "segment_times_s": self.segment_times_s,
+            "peak_ratios": {
+                "velocity": self.velocity_ratio,
+                "acceleration": self.acceleration_ratio,
+                "torque": self.torque_ratio,
+            },
+            "min_clearance_m": self.min_clearance_m,
+            "collision_free": self.collision_free,
+            "feasible": self.feasible,
+            "violations": self.violations,
+            "tcp_path_length_m": self.tcp_path_length_m,
+            "evaluations": self.evaluations,
+            "generations": self.generations,
+            "wall_time_s": self.wall_time_s,
+            "seed": self.seed,
+        }
+        if self.front is not None:
+            d["pareto_front"] = [{"execution_time_s": t, "jerk_integral": j} for t, j in self.front]
+        return _clean(d)  # type: ignore[no-any-return]
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def sampled(self, dt: float | None = None) -> tuple[Array, Any]:
+        """(t (K,), Samples) of the trajectory at ``dt`` (default: the plan's output step)."""
+        step = self.output_dt if dt is None else dt
+        T = float(self.trajectory.duration)
+        t = np.linspace(0.0, T, int(np.ceil(T / step)) + 1)
+        return t, self.trajectory.sample(t)
+
+    def save(self, directory: str | Path) -> tuple[Path, Path]:
+        """Write ``plan.json`` and ``trajectory.csv`` into ``directory`` (atomically)."""
+        from cloudtraj.report.export import to_csv
+
+        out = Path(directory)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out / "plan.json", self.to_json() + "\n")
+        t, s = self.sampled()
+        to_csv(out / "trajectory.csv", t, s.q, s.qd, s.qdd, s.qddd)
+        return out / "plan.json", out / "trajectory.csv"

@@ -1,0 +1,127 @@
+"""The planner on the demo cell: detours, limits, alpha, reproducibility, verification."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cloudtraj import InputError, NoPlanError, PlanOptions, Workcell, plan
+from cloudtraj.planning.verify import verify_profile
+from cloudtraj.trajectory.profiles import Quintic
+
+FAST = PlanOptions(pop_size=24, generations=15, refine_iterations=10)
+
+
+@pytest.fixture(scope="module")
+def cell() -> Workcell:
+    return Workcell.demo()
+
+
+def _strip(d: dict) -> dict:
+    d = dict(d)
+    d.pop("wall_time_s")
+    return d
+
+
+def test_detour_avoids_the_planted_obstacle(cell):
+    """The straight quintic hits M2's hood; the via-point plan goes around it, verified at 1 ms."""
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    straight = Quintic(q0, q1, 3.0)
+    t = np.linspace(0, 3.0, 3001)
+    rep = cell.check(straight.sample(t).q)
+    assert rep.collision.any()
+    res = plan(cell, "M1", "M2", profile="sextic-via", alpha=0.5, seed=3, options=FAST)
+    assert res.feasible and res.collision_free
+    # independent re-check of the returned trajectory at 1 ms, brute force on samples
+    T = float(res.trajectory.duration)
+    tt = np.linspace(0, T, int(T / 0.001) + 1)
+    again = cell.check(res.trajectory.sample(tt).q)
+    assert not again.collision.any()
+    assert again.clearance_m.min() >= cell.margin
+    assert len(res.via_points_xyz) == 1
+
+
+def test_lower_velocity_limit_slows_the_plan(cell):
+    base = plan(cell, "M1", "M2", profile="sextic-via", alpha=0.9, seed=2, options=FAST)
+    assert base.feasible
+    slow_cell = Workcell.demo()
+    lim = slow_cell.robot.limits
+    v = lim.velocity.copy()
+    v[0] = 0.4 * base.velocity_ratio[0] * v[0] if base.velocity_ratio[0] > 0.3 else 0.3
+    slow_cell.robot = replace(slow_cell.robot, limits=replace(lim, velocity=v))
+    slow = plan(slow_cell, "M1", "M2", profile="sextic-via", alpha=0.9, seed=2, options=FAST)
+    assert slow.feasible
+    assert slow.execution_time_s > base.execution_time_s
+    peak = slow.trajectory.peaks().qd
+    assert np.all(peak <= v * (1 + 1e-9))
+
+
+def test_alpha_trades_time_for_jerk(cell):
+    fast = plan(cell, "M1", "M2", profile="bspline", alpha=0.9, seed=1, options=FAST)
+    smooth = plan(cell, "M1", "M2", profile="bspline", alpha=0.1, seed=1, options=FAST)
+    assert fast.feasible and smooth.feasible
+    assert fast.execution_time_s < smooth.execution_time_s
+    assert fast.jerk_integral > smooth.jerk_integral
+
+
+def test_same_seed_same_json(cell, tmp_path):
+    a = plan(cell, "M1", "M2", profile="quintic-via", alpha=0.5, seed=7, options=FAST)
+    b = plan(cell, "M1", "M2", profile="quintic-via", alpha=0.5, seed=7, options=FAST)
+    assert json.dumps(_strip(a.to_dict())) == json.dumps(_strip(b.to_dict()))
+    pj, pc = a.save(tmp_path)
+    data = json.loads(pj.read_text())
+    for key in ("profile", "alpha", "execution_time_s", "jerk_integral", "objective",
+                "via_points_xyz", "via_points_q", "segment_times_s", "peak_ratios",
+                "min_clearance_m", "collision_free", "feasible", "tcp_path_length_m",
+                "evaluations", "wall_time_s", "seed"):
+        assert key in data
+    rows = np.loadtxt(pc, delimiter=",", skiprows=1)
+    assert rows.shape[1] == 1 + 4 * 6
+    np.testing.assert_allclose(rows[-1, 0], a.execution_time_s, atol=1e-9)
+    # the objective is eq. 6.2 of the reported terms
+    assert a.objective == pytest.approx(0.5 * 6 * a.execution_time_s + 0.5 * a.jerk_integral)
+
+
+def test_verification_catches_an_infeasible_trajectory(cell):
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    too_fast = Quintic(q0, q1, 0.4)  # far beyond the velocity limits, and through the hood
+    ver, _ = verify_profile(cell, too_fast)
+    assert not ver.feasible
+    kinds = {v.constraint for v in ver.violations}
+    assert {"velocity", "acceleration", "collision"} <= kinds
+    v = next(v for v in ver.violations if v.constraint == "velocity")
+    assert v.ratio > 1 and "joint" in v.where
+    # a slow straight quintic is within the limits but still collides
+    ver2, _ = verify_profile(cell, Quintic(q0, q1, 6.0))
+    assert [x.constraint for x in ver2.violations] == ["collision"]
+    assert not ver2.collision_free
+
+
+def test_original_quintic_collides(cell):
+    res = plan(cell, "M1", "M2", profile="quintic", alpha=0.5, seed=0,
+               options=replace(FAST, collision=False))
+    assert not res.feasible and not res.collision_free
+    assert any("collision" in v and "M2" in v for v in res.violations)
+
+
+def test_pareto_front_is_non_dominated(cell):
+    res = plan(cell, "M1", "M2", profile="sextic-via", seed=0, pareto=True, options=FAST)
+    F = res.front
+    assert F is not None and len(F) >= 2
+    for i in range(len(F)):
+        dominated = np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1)
+        assert not dominated.any()
+
+
+def test_bad_input(cell):
+    with pytest.raises(InputError, match="no station named 'M9'"):
+        plan(cell, "M1", "M9", options=FAST)
+    with pytest.raises(InputError, match="unknown profile"):
+        plan(cell, "M1", "M2", profile="cubic", options=FAST)
+    with pytest.raises(InputError, match="alpha must lie in"):
+        plan(cell, "M1", "M2", alpha=1.5, options=FAST)
+    with pytest.raises(NoPlanError, match="outside the joint position bounds"):
+        plan(cell, np.full(6, 9.0), "M2", options=FAST)
