@@ -282,11 +282,10 @@ def export(
             raise InputError(f"not valid JSON: {exc}", file=str(plan_json)) from None
         if not csv_path.is_file():
             raise InputError("the plan's trajectory.csv is missing beside it", file=str(csv_path))
-        t, cols = ex.read_joint_csv(csv_path)
-        n = 6
-        q = cols[:, :n]
-        qd = cols[:, n : 2 * n] if cols.shape[1] >= 2 * n else None
-        qdd = cols[:, 2 * n : 3 * n] if cols.shape[1] >= 3 * n else None
+        data = ex.read_trajectory_csv(csv_path)
+        t, q = data["t"], data["q"]
+        n = q.shape[1]
+        qd, qdd = data.get("qd"), data.get("qdd")
         suffix = {"rapid": ".mod", "ros": ".yaml", "csv": ".csv"}[format]
         dest = out or plan_json.with_name(f"plan_{format}{suffix}")
         if format == "rapid":

@@ -31,6 +31,7 @@ minimum point-to-point distance over the checked pairs, ``tol`` is
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -352,7 +353,7 @@ class CollisionModel:
             out.append((self.body_names[a], other))
         return out
 
-    def check(self, poses: ArrayLike, precise: bool = True) -> CollisionReport:
+    def check(self, poses: ArrayLike, precise: bool = True, exact: bool = True) -> CollisionReport:
         """Check N configurations.
 
         Parameters
@@ -362,6 +363,12 @@ class CollisionModel:
             of ``bodies``. A single configuration (B, 4, 4) is accepted as N = 1.
         precise : bool
             Run the precise (point distance) phase after the broad phase.
+        exact : bool
+            With False, the precise phase stops at the first point pair found closer than
+            the margin: ``collision`` is unchanged, but for colliding configurations
+            ``clearance_m`` is only an upper bound (< margin) and ``pair`` the first pair
+            found. Non-colliding configurations are unaffected. For searches, where a
+            colliding candidate needs a verdict, not its exact depth.
 
         Returns
         -------
@@ -391,16 +398,33 @@ class CollisionModel:
         clear = np.full(n, np.inf)
         pair = np.full((n, 2), -1, dtype=np.int64)
         if len(self._pairs):
-            _kernel(
-                T, bool(precise), self._hull, self._hull_off, self._obs_box, self._pairs,
-                self.margin, self.resolution, self.tolerance, self.exact_band,
+            args = (
+                bool(precise), not bool(exact), self._hull, self._hull_off, self._obs_box,
+                self._pairs, self.margin, self.resolution, self.tolerance, self.exact_band,
                 self.max_distance,
                 self._t_origin, self._t_dims, self._t_box, self._t_goff, self._grid,
                 self._t_soff, self._start, self._t_poff, self._tpts,
                 self._spts, self._cl_c, self._cl_r, self._cl_rep, self._cl_lo, self._cl_hi,
                 self._cl_off,
-                coll, aabb, clear, pair,
             )  # fmt: skip
+            threads = _threads()
+            if threads > 1 and n >= 4096:
+                # The kernel releases the GIL; configurations are independent, so chunks
+                # run on several cores and give the same bits as one call.
+                from concurrent.futures import ThreadPoolExecutor
+
+                cuts = np.linspace(0, n, threads + 1).astype(np.int64)
+                with ThreadPoolExecutor(threads) as pool:
+                    futs = [
+                        pool.submit(
+                            _kernel, T[a:b], *args, coll[a:b], aabb[a:b], clear[a:b], pair[a:b]
+                        )
+                        for a, b in zip(cuts[:-1], cuts[1:], strict=True)
+                    ]
+                    for f in futs:
+                        f.result()
+            else:
+                _kernel(T, *args, coll, aabb, clear, pair)
         for arr in (coll, aabb, clear, pair):
             arr.setflags(write=False)
         return CollisionReport(
@@ -412,6 +436,20 @@ class CollisionModel:
             body_names=self.body_names,
             obstacle_names=self.obstacle_names,
         )
+
+
+def _threads() -> int:
+    """Threads for large checks: CLOUDTRAJ_THREADS, else the usable cores (at most 8)."""
+    env = os.environ.get("CLOUDTRAJ_THREADS")
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            return 1
+    try:
+        return max(1, min(8, len(os.sched_getaffinity(0))))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, min(8, os.cpu_count() or 1))
 
 
 def _positive(value: Any, name: str) -> float:
@@ -543,9 +581,9 @@ def _nearest_within(
     return math.sqrt(best2) if found else np.inf
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _kernel(
-    T, precise, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
+    T, precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
     t_origin, t_dims, t_box, t_goff, grid, t_soff, start, t_poff, tpts,
     spts, cl_c, cl_r, cl_rep, cl_lo, cl_hi, cl_off,
     out_coll, out_aabb, out_clear, out_pair,
@@ -612,6 +650,8 @@ def _kernel(
         c = np.inf
         cp = -1
         for oi in range(npair):
+            if early and c < margin:
+                break
             p = order[oi]
             if c < band:
                 thr = c
@@ -659,6 +699,8 @@ def _kernel(
                     cp = p
             # pass 2: points of clusters that may hold the minimum
             for k in range(k0, k1):
+                if early and c < margin:
+                    break
                 if c < band:
                     thr = c
                 else:

@@ -103,7 +103,7 @@ def genetic_search(
             if progress is not None:
                 opt = algo.opt
                 f = float(np.min(opt.get("F")[:, 0])) if len(opt) else float("nan")
-                feas = bool(np.any(opt.get("feasible"))) if len(opt) else False
+                feas = bool(np.any(opt.get("feas"))) if len(opt) else False
                 progress(gen, generations, f, feas)
     except KeyboardInterrupt:
         interrupted = True
@@ -111,7 +111,7 @@ def genetic_search(
     pop = algo.pop if algo.pop is not None else algo.opt
     opt = algo.opt
     if pareto:
-        feas = opt.get("feasible")[:, 0]
+        feas = opt.get("feas")[:, 0]
         front = opt.get("X")[feas] if np.any(feas) else opt.get("X")
         r = problem.evaluate(pop.get("X"))
         best = pop.get("X")[better(r["F"], r["G"])]

@@ -110,6 +110,7 @@ class PlanProblem:
         w_bounds: tuple[float, float],
         precise: bool = True,
         collision: bool = True,
+        cheap_first: bool = True,
     ) -> None:
         if not 0.0 <= alpha <= 1.0:
             raise InputError("alpha must lie in [0, 1]", field="alpha", value=alpha)
@@ -126,6 +127,7 @@ class PlanProblem:
         self.lead = lead
         self.precise = precise
         self.collision = collision
+        self.cheap_first = cheap_first
         self.n = self.robot.n_joints
         F0 = self.robot.fk(self.q_start)
         F1 = self.robot.fk(self.q_goal)
@@ -219,24 +221,38 @@ class PlanProblem:
             G[:, 5] = -1.0
             F = self.objective(time, jerk)
             return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": np.full(pop, np.nan)}
-        rep = self.cell.check(flat(s.q), precise=self.precise)
-        clear = rep.clearance_m.reshape(pop, K)
-        # Between two samples a body point moves at most about the TCP's displacement (the
-        # tool is the farthest body from the base); half of it is added to the margin so that
-        # a contact between samples is not missed. The dense 1 ms check has the last word.
-        tcp = self.cell.tcp_positions(s.q)  # (pop, K, 3)
-        sweep = 0.5 * np.linalg.norm(np.diff(tcp, axis=1), axis=-1).max(axis=1)
-        need = self.cell.margin + sweep
-        G[:, 5] = (need - clear.min(axis=1)) / 0.05
-        coll = rep.collision.reshape(pop, K).any(axis=1)
-        G[:, 5] = np.where(coll, np.maximum(G[:, 5], 1e-3), G[:, 5])
+        # Cheap constraints first: a candidate already out of reach or beyond the velocity or
+        # acceleration limits skips the collision test and gets a fixed collision violation
+        # of 1 (its other violations still rank it among the infeasible).
+        todo = np.ones(pop, dtype=bool)
+        if self.cheap_first:
+            todo = (G[:, 0] <= 0) & (G[:, 2] <= 0) & (G[:, 3] <= 0)
+        clear = np.full(pop, np.nan)
+        G[:, 5] = 1.0
+        if todo.any():
+            idx = np.flatnonzero(todo)
+            qs = s.q[idx].reshape(-1, self.n)
+            rep = self.cell.check(qs, precise=self.precise, exact=False, names=False)
+            c = rep.clearance_m.reshape(len(idx), K)
+            hit = rep.collision.reshape(len(idx), K)
+            # Between two samples a body point moves at most about the TCP's displacement (the
+            # tool is the farthest body from the base); half of it is added to the margin so
+            # that a contact between samples is not missed. The dense 1 ms check decides.
+            tcp = self.cell.tcp_positions(s.q[idx])  # (m, K, 3)
+            sweep = 0.5 * np.linalg.norm(np.diff(tcp, axis=1), axis=-1).max(axis=1)
+            need = self.cell.margin + sweep
+            cmin = c.min(axis=1)
+            clear[idx] = cmin
+            # violation: the fraction of samples in contact, plus the missing clearance
+            G[idx, 5] = hit.mean(axis=1) + (need - cmin) / 0.05
+            G[idx, 5] = np.where(hit.any(axis=1), np.maximum(G[idx, 5], 1e-3), G[idx, 5])
         F = self.objective(time, jerk)
         return {
             "F": F,
             "G": G,
             "time": time,
             "jerk": jerk,
-            "clearance": clear.min(axis=1),
+            "clearance": clear,
         }
 
     def seeds(self) -> Array:

@@ -32,6 +32,7 @@ __all__ = [
     "to_ros_yaml",
     "to_csv",
     "read_joint_csv",
+    "read_trajectory_csv",
     "thin_indices",
     "RAPID_MAX_IDENT",
 ]
@@ -46,6 +47,8 @@ RAPID_MAX_IDENT = 32
 _RAPID_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 # Value RAPID uses for an unused external axis.
 _RAPID_EXTAX_UNUSED = "9E+09"
+# Column-name prefixes of the CSV blocks, in file order.
+_BLOCKS = ("q", "qd", "qdd", "qddd")
 
 
 # --------------------------------------------------------------------------- validation
@@ -99,7 +102,8 @@ def _check_tq(
     if np.any(steps <= 0):
         k = int(np.argmax(steps <= 0)) + 1
         raise InputError(
-            f"t must be strictly increasing: t[{k}] = {tt[k]!r} <= t[{k - 1}] = {tt[k - 1]!r}"
+            f"t must be strictly increasing: t[{k}] = {float(tt[k])!r} <= "
+            f"t[{k - 1}] = {float(tt[k - 1])!r}"
         )
     qq = _matrix(q, "q", tt.shape[0], n)
     _finite(qq, "q")
@@ -314,7 +318,7 @@ def to_ros_yaml(
     tt, qq, (vd, vdd) = _check_tq(t, q, [("qd", qd), ("qdd", qdd)])
     names = _joint_names(joint_names, qq.shape[1], required=True)
     if tt[0] < 0:
-        raise InputError(f"t must be >= 0 (time from start), got t[0] = {tt[0]!r}")
+        raise InputError(f"t must be >= 0 (time from start), got t[0] = {float(tt[0])!r}")
     if not isinstance(frame_id, str):
         raise InputError("frame_id must be a str", value=frame_id)
 
@@ -413,6 +417,8 @@ def read_joint_csv(path: PathLike) -> tuple[FloatArray, FloatArray]:
     lines and lines starting with ``#`` are skipped. The delimiter is ``,`` (``;`` or a tab
     when the first row has no comma).
 
+    See :func:`read_trajectory_csv` for the velocity and acceleration columns as well.
+
     Parameters
     ----------
     path : str or os.PathLike
@@ -431,6 +437,39 @@ def read_joint_csv(path: PathLike) -> tuple[FloatArray, FloatArray]:
         row with the wrong number of columns, a non-numeric or non-finite value, a time
         that does not increase, or no data rows.
     """
+    blocks = _read_csv(path)
+    return blocks["t"], blocks["q"]
+
+
+def read_trajectory_csv(path: PathLike) -> dict[str, FloatArray]:
+    """Read a joint trajectory CSV with every derivative block it holds.
+
+    Same layouts and checks as :func:`read_joint_csv`; in addition the header's
+    ``qd1..qdn``, ``qdd1..qdn``, ``qddd1..qdddn`` runs (as written by :func:`to_csv`) are
+    read and checked, and must have as many columns as ``q``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+
+    Returns
+    -------
+    dict
+        ``"t"`` : (K,) float, s; ``"q"`` : (K, n) float, rad; and those present of
+        ``"qd"`` (rad/s), ``"qdd"`` (rad/s²), ``"qddd"`` (rad/s³), each (K, n).
+
+    Raises
+    ------
+    InputError
+        As :func:`read_joint_csv`, or a derivative block with a different number of
+        columns than ``q``.
+    """
+    return _read_csv(path)
+
+
+def _read_csv(path: PathLike) -> dict[str, FloatArray]:
+    """Parse and check a trajectory CSV; return its t and q/qd/qdd/qddd blocks."""
     p = Path(path)
     file = str(p)
     if not p.is_file():
@@ -462,7 +501,8 @@ def read_joint_csv(path: PathLike) -> tuple[FloatArray, FloatArray]:
                 field=f"line {first_no}",
             )
         columns = ["t"] + [f"q{j}" for j in range(1, len(cells))]
-        t_col, q_cols = 0, list(range(1, len(cells)))
+        t_col = 0
+        runs = {"q": list(range(1, len(cells)))}
         data_rows = rows
     else:
         columns = cells
@@ -480,10 +520,14 @@ def read_joint_csv(path: PathLike) -> tuple[FloatArray, FloatArray]:
                 field=f"line {first_no}",
                 value=first.strip(),
             )
-        q_cols = []
-        while f"q{len(q_cols) + 1}" in lower:
-            q_cols.append(lower.index(f"q{len(q_cols) + 1}"))
-        if not q_cols:
+        runs = {}
+        for prefix in _BLOCKS:
+            cols: list[int] = []
+            while f"{prefix}{len(cols) + 1}" in lower:
+                cols.append(lower.index(f"{prefix}{len(cols) + 1}"))
+            if cols:
+                runs[prefix] = cols
+        if "q" not in runs:
             raise InputError(
                 "header has no 'q1' column (expected 't,q1,...,qn')",
                 file=file,
@@ -495,7 +539,14 @@ def read_joint_csv(path: PathLike) -> tuple[FloatArray, FloatArray]:
             raise InputError("no data rows after the header", file=file)
 
     ncol = len(columns)
-    wanted = [t_col, *q_cols]
+    for prefix, cols in runs.items():
+        if len(cols) != len(runs["q"]):
+            raise InputError(
+                f"header has {len(cols)} '{prefix}' columns but {len(runs['q'])} 'q' columns",
+                file=file,
+                field=f"line {first_no}",
+            )
+    wanted = [t_col] + [c for cols in runs.values() for c in cols]
     out = np.empty((len(data_rows), len(wanted)), dtype=np.float64)
     for r, (no, line) in enumerate(data_rows):
         parts = line.split(delim)
@@ -512,25 +563,29 @@ def read_joint_csv(path: PathLike) -> tuple[FloatArray, FloatArray]:
                 raise InputError(
                     "expected a number",
                     file=file,
-                    field=f"line {no}, column '{columns[col]}'",
+                    field=f"line {no}, column {columns[col]}",
                     value=raw,
                 )
             if not math.isfinite(val):
                 raise InputError(
                     "expected a finite number",
                     file=file,
-                    field=f"line {no}, column '{columns[col]}'",
+                    field=f"line {no}, column {columns[col]}",
                     value=raw,
                 )
             out[r, c] = val
-    t, q = out[:, 0], out[:, 1:]
+    t = out[:, 0]
     steps = np.diff(t)
     if np.any(steps <= 0):
         r = int(np.argmax(steps <= 0)) + 1
         raise InputError(
-            f"t must be strictly increasing: {t[r]!r} is not greater than {t[r - 1]!r} "
-            f"on line {data_rows[r - 1][0]}",
+            f"t must be strictly increasing: {float(t[r])!r} is not greater than "
+            f"{float(t[r - 1])!r} on line {data_rows[r - 1][0]}",
             file=file,
-            field=f"line {data_rows[r][0]}, column '{columns[t_col]}'",
+            field=f"line {data_rows[r][0]}, column {columns[t_col]}",
         )
-    return t, q
+    n = len(runs["q"])
+    blocks = {"t": t}
+    for i, prefix in enumerate(runs):
+        blocks[prefix] = out[:, 1 + i * n : 1 + (i + 1) * n]
+    return blocks

@@ -605,7 +605,7 @@ class Robot:
         joint 6 absorbs it, exactly. Away from the singularity the correction is ~1e-16.
         """
         qq = np.where(np.isfinite(q), q, 0.0)
-        F = forward_chain(self.placements, self.axes, self.flange, qq)[..., -1, :3, :3]
+        F = self._fk(qq, None, False)[..., :3, :3]
         Rerr = np.swapaxes(F, -1, -2) @ T[..., None, :3, :3]
         a = self.flange[:3, :3].T @ self.axes[-1]  # joint 6 axis in the flange frame
         vee = 0.5 * np.stack(

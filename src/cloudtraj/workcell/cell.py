@@ -11,6 +11,7 @@ Examples
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
@@ -21,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj._io import load_yaml_model
-from cloudtraj.errors import InputError
+from cloudtraj.errors import InputError, UnitsWarning
 from cloudtraj.robot.model import Robot
 
 Array = NDArray[np.float64]
@@ -376,7 +377,9 @@ class Workcell:
         F = self.robot.link_frames(q, self.base)
         return F[..., self._body_frames, :, :]
 
-    def check(self, q: Any, precise: bool = True) -> CellCheck:
+    def check(
+        self, q: Any, precise: bool = True, *, exact: bool = True, names: bool = True
+    ) -> CellCheck:
         """Collision and clearance of configurations.
 
         Parameters
@@ -384,6 +387,11 @@ class Workcell:
         q : (N, n) float, rad
         precise : bool
             False gives eq. 6.6 alone (axis-aligned boxes of the clouds, grown by the margin).
+        exact : bool
+            False lets the precise phase stop at the first contact closer than the margin
+            (verdicts unchanged; clearance of colliding configurations only bounded).
+        names : bool
+            Fill ``pairs`` with the names of each colliding pair (False: all None).
 
         Returns
         -------
@@ -392,10 +400,11 @@ class Workcell:
         qa = np.asarray(q, dtype=np.float64)
         if qa.ndim != 2 or qa.shape[1] != self.robot.n_joints:
             raise InputError(f"q must have shape (N, {self.robot.n_joints}), got {qa.shape}")
-        rep = self.collision_model.check(self.body_poses(qa), precise=precise)
-        pairs: list[tuple[str, str] | None] = [
-            rep.pair_names(i) if rep.collision[i] else None for i in range(len(qa))
-        ]
+        rep = self.collision_model.check(self.body_poses(qa), precise=precise, exact=exact)
+        pairs: list[tuple[str, str] | None] = [None] * len(qa)
+        if names:
+            for i in np.flatnonzero(rep.collision):
+                pairs[i] = rep.pair_names(int(i))
         return CellCheck(rep.collision, rep.clearance_m, rep.aabb_collision, pairs)
 
     def __repr__(self) -> str:
@@ -432,9 +441,17 @@ def _geometry(parts: Any, spacing: float, folder: Path, file: str, field: str) -
             assert fs is not None  # guaranteed by the schema
             path = _resolve(folder, fs.path, file, where + (".mesh" if part.mesh else ".cloud"))
             try:
-                cl = PointCloud.load(path, spacing=spacing)
+                # sample meshes at `spacing` in metres, i.e. spacing / scale in file units;
+                # judge the units (UnitsWarning) after scaling, not on the raw file
+                with warnings.catch_warnings():
+                    if fs.scale != 1.0:
+                        warnings.simplefilter("ignore", UnitsWarning)
+                    cl = PointCloud.load(path, spacing=spacing / fs.scale)
             except InputError as exc:
                 raise InputError(exc.reason, file=file, field=where, value=str(path)) from None
             S = np.diag([fs.scale, fs.scale, fs.scale, 1.0])
-            clouds.append(cl.transform(pose_matrix(fs.pose.xyz, fs.pose.rpy_deg) @ S))
+            cl = cl.transform(pose_matrix(fs.pose.xyz, fs.pose.rpy_deg) @ S)
+            if fs.scale != 1.0:
+                cl = PointCloud(cl.points, source=str(path))
+            clouds.append(cl)
     return PointCloud.concatenate(clouds)
