@@ -111,7 +111,7 @@ def genetic_search(
     pop = algo.pop if algo.pop is not None else algo.opt
     opt = algo.opt
     if pareto:
-        feas = opt.get("feas")[:, 0]
+        feas = np.asarray(opt.get("feas")).reshape(-1)
         front = opt.get("X")[feas] if np.any(feas) else opt.get("X")
         r = problem.evaluate(pop.get("X"))
         best = pop.get("X")[better(r["F"], r["G"])]
