@@ -125,3 +125,17 @@ def test_bad_input(cell):
         plan(cell, "M1", "M2", alpha=1.5, options=FAST)
     with pytest.raises(NoPlanError, match="outside the joint position bounds"):
         plan(cell, np.full(6, 9.0), "M2", options=FAST)
+
+
+def test_ctrl_c_returns_the_best_so_far(cell):
+    calls = []
+
+    def progress(gen, n, f, feas):
+        calls.append(gen)
+        if gen == 3:
+            raise KeyboardInterrupt
+
+    res = plan(cell, "M1", "M2", profile="sextic-via", seed=0, options=FAST, progress=progress)
+    assert calls == [1, 2, 3]
+    assert res.status.value == "interrupted" and not res.feasible
+    assert res.generations == 3 and res.trajectory is not None
