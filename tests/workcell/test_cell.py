@@ -102,7 +102,7 @@ def test_demo_stations_bracket_the_via_point_region(cell):
     assert w1[0] < REGION["x"][0] and w2[0] > REGION["x"][1]
     for w in (w1, w2):
         assert REGION["y"][0] <= w[1] <= REGION["y"][1]
-        assert REGION["z"][0] - 0.05 <= w[2] <= REGION["z"][1]
+        assert REGION["z"][0] <= w[2] <= REGION["z"][1]
     # the wrist centre really is joint 5's origin and lead_point is in the base frame
     F = cell.robot.link_frames(q0)
     np.testing.assert_allclose(w1, F[5, :3, 3], atol=1e-12)
@@ -384,7 +384,9 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
     # the link clouds sit where pinocchio places the collision meshes (independent FK)
     model = pin.buildModelFromUrdf(str(ros_urdf))
     pkg = str(Path(ros_urdf).resolve().parents[2])
-    geom = pin.buildGeomFromUrdf(model, str(ros_urdf), pin.GeometryType.COLLISION, [pkg])
+    geom = pin.buildGeomFromUrdf(
+        model, str(ros_urdf), pin.GeometryType.COLLISION, package_dirs=[pkg]
+    )
     gdata = geom.createData()
     pdata = model.createData()
     rng = np.random.default_rng(5)
@@ -404,11 +406,18 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
             lo_b = np.stack([ref.min(0), ref.max(0)])
             hi_b = np.stack([ours.min(0), ours.max(0)])
             np.testing.assert_allclose(hi_b, lo_b, atol=cell.spacing)
-    # collision checking runs on joint configurations
-    Q = np.zeros((3, 6))
-    Q[1, 0] = 0.4  # turn joint 1 towards the machine...
-    Q[2, [0, 1, 2]] = [0.25, 0.9, 0.3]  # ...and lean into it
+    # collision checking runs on joint configurations, and agrees with brute force
+    Q = np.array(
+        [
+            [a, q2, q3, 0.0, 0.5, 0.0]
+            for a in np.linspace(-0.5, 1.0, 7)
+            for q2, q3 in [(0.3, 0.0), (0.6, 0.2)]
+        ]
+    )
     rep = cell.check(Q)
-    assert rep.collision.shape == (3,) and np.all(np.isfinite(rep.clearance_m))
-    names = set(cell.collision_model.body_names)
-    assert {"link_4", "gripper"} <= names or len(names) == 7
+    dmin, aabb, _ = _brute_force(cell, Q)
+    assert 1 <= rep.collision.sum() <= len(Q) - 1
+    np.testing.assert_array_equal(rep.collision, dmin < cell.margin)
+    band = dmin < cell.margin + cell.collision_model.tolerance
+    np.testing.assert_allclose(rep.clearance_m[band], dmin[band], atol=1e-9)
+    np.testing.assert_array_equal(cell.check(Q, precise=False).collision, aabb)
