@@ -69,16 +69,22 @@ def serial(cell):
 
 
 def test_sweep_is_the_cartesian_product():
-    jobs = batch.expand_jobs({
-        "options": TINY,
-        "jobs": [
-            {"from": ["M1", "M2"], "to": "M3", "profile": ["quintic", "quintic-via",
-                                                           "sextic-via", "bspline"],
-             "alpha": [0.25, 0.5, 0.75], "seed": [1, 2, 3]},
-            {"cycle": [["M1", "M2", "M1"], ["M1", "M3", "M4", "M1"]], "n_via": [3, 5]},
-            {"from": "M1", "to": "M2", "pareto": [False, True]},
-        ],
-    })
+    jobs = batch.expand_jobs(
+        {
+            "options": TINY,
+            "jobs": [
+                {
+                    "from": ["M1", "M2"],
+                    "to": "M3",
+                    "profile": ["quintic", "quintic-via", "sextic-via", "bspline"],
+                    "alpha": [0.25, 0.5, 0.75],
+                    "seed": [1, 2, 3],
+                },
+                {"cycle": [["M1", "M2", "M1"], ["M1", "M3", "M4", "M1"]], "n_via": [3, 5]},
+                {"from": "M1", "to": "M2", "pareto": [False, True]},
+            ],
+        }
+    )
     assert len(jobs) == 2 * 4 * 3 * 3 + 2 * 2 + 2
     combos = {(j.start, j.profile, j.alpha, j.seed) for j in jobs[:72]}
     assert len(combos) == 72
@@ -92,8 +98,9 @@ def test_sweep_is_the_cartesian_product():
     # the key is stable, and depends on the options and the cell
     again = batch.expand_jobs({"jobs": [{"from": "M1", "to": "M2", "seed": 1}]})[0]
     assert again.key == j.key
-    other = batch.expand_jobs({"options": {"pop_size": 17},
-                               "jobs": [{"from": "M1", "to": "M2", "seed": 1}]})[0]
+    other = batch.expand_jobs(
+        {"options": {"pop_size": 17}, "jobs": [{"from": "M1", "to": "M2", "seed": 1}]}
+    )[0]
     assert other.key != j.key
     assert len(jobs[72].legs()) == 2 and jobs[72].legs()[1].start == "M2"
 
@@ -145,7 +152,8 @@ def test_cluster_equals_serial_to_the_bit(serial, client):
     cyc = got[-1]
     assert cyc.job.is_cycle and len(cyc.legs) == 3
     assert cyc.cycle_time_s == pytest.approx(
-        sum(leg["result"]["execution_time_s"] for leg in cyc.legs))
+        sum(leg["result"]["execution_time_s"] for leg in cyc.legs)
+    )
     # each worker loaded the cell once, not once per task
     loads = client.run(batch.cell_loads)
     assert all(v == {"demo": 1} for v in loads.values()), loads
@@ -153,11 +161,16 @@ def test_cluster_equals_serial_to_the_bit(serial, client):
 
 def test_failing_jobs_are_reported_and_others_go_on(cell, client, serial):
     jobs, ref = serial
-    bad = batch.expand_jobs({"options": TINY, "jobs": [
-        {"from": "M1", "to": "NOPE", "seed": 1},
-        {"from": "M1", "to": "M2", "profile": "wobbly", "seed": 1},
-        {"cycle": ["M1", "M2", "NOWHERE"], "seed": 1},
-    ]})
+    bad = batch.expand_jobs(
+        {
+            "options": TINY,
+            "jobs": [
+                {"from": "M1", "to": "NOPE", "seed": 1},
+                {"from": "M1", "to": "M2", "profile": "wobbly", "seed": 1},
+                {"cycle": ["M1", "M2", "NOWHERE"], "seed": 1},
+            ],
+        }
+    )
     mixed = [jobs[0], bad[0], jobs[1], bad[1], bad[2], jobs[2]]
     for c in (None, client):
         res = batch.plan_many(mixed, cell=cell if c is None else None, client=c)
@@ -181,7 +194,8 @@ def test_rerun_skips_done_jobs(tmp_path, cell, client, serial):
             rec = json.loads((d / "cycle.json").read_text())
             assert rec["key"] == j.key and len(rec["legs"]) == 3
             assert rec["cycle_time_s"] == pytest.approx(
-                sum(leg["execution_time_s"] for leg in rec["legs"]))
+                sum(leg["execution_time_s"] for leg in rec["legs"])
+            )
             assert (d / "leg_1_M2-M3" / "plan.json").is_file()
         else:
             assert json.loads((d / "plan.json").read_text())["batch"]["key"] == j.key
@@ -212,11 +226,14 @@ def test_rerun_skips_done_jobs(tmp_path, cell, client, serial):
 
 def test_main_batch_serial(tmp_path):
     p = tmp_path / "jobs.yaml"
-    p.write_text("options: {pop_size: 16, generations: 4, refine_iterations: 0}\n"
-                 "jobs:\n  - {from: M1, to: M2, profile: sextic-via, seed: [1, 2]}\n")
+    p.write_text(
+        "options: {pop_size: 16, generations: 4, refine_iterations: 0}\n"
+        "jobs:\n  - {from: M1, to: M2, profile: sextic-via, seed: [1, 2]}\n"
+    )
     seen = []
-    res = batch.main_batch(p, tmp_path / "out", workers=0,
-                           progress=lambda d, n, r: seen.append((d, n)))
+    res = batch.main_batch(
+        p, tmp_path / "out", workers=0, progress=lambda d, n, r: seen.append((d, n))
+    )
     assert len(res) == 2 and seen == [(1, 2), (2, 2)]
     assert (tmp_path / "out" / "summary.csv").is_file()
 
@@ -238,8 +255,17 @@ def test_worker_killed_mid_run_loses_no_job(client, serial):
             os.kill(pid, signal.SIGKILL)  # the nanny restarts it; its tasks are rerun
 
     # new seeds so nothing is shared with earlier runs; eight jobs keep both workers busy
-    spec = {**SPEC, "jobs": [{"from": "M1", "to": "M2", "profile": "sextic-via",
-                              "seed": [7, 8, 9, 10, 11, 12, 13, 14]}]}
+    spec = {
+        **SPEC,
+        "jobs": [
+            {
+                "from": "M1",
+                "to": "M2",
+                "profile": "sextic-via",
+                "seed": [7, 8, 9, 10, 11, 12, 13, 14],
+            }
+        ],
+    }
     jobs2 = batch.expand_jobs(spec)
     got = batch.plan_many(jobs2, client=client, progress=kill_one)
     assert killed, "no worker was busy to kill"

@@ -48,7 +48,9 @@ def as_float_array(
             want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
             raise InputError(f"{name} must have shape {want}, got {arr.shape}")
     if min_ndim is not None and arr.ndim < min_ndim:
-        raise InputError(f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}")
+        raise InputError(
+            f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}"
+        )
     if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
         raise InputError(f"{name} must have shape (..., {last}), got {arr.shape}")
     if finite and not np.all(np.isfinite(arr)):

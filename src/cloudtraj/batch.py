@@ -147,8 +147,11 @@ def _demo_path() -> Path:
     return Path(str(resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"))
 
 
-def cell_ref(cell: str | os.PathLike[str], base_dir: str | os.PathLike[str] | None = None,
-             file: str | None = None) -> tuple[str, str]:
+def cell_ref(
+    cell: str | os.PathLike[str],
+    base_dir: str | os.PathLike[str] | None = None,
+    file: str | None = None,
+) -> tuple[str, str]:
     """(reference, hash) of a cell: ``("demo", "demo")`` or (absolute path, sha256 of bytes)."""
     if str(cell) == "demo":
         return "demo", "demo"
@@ -188,14 +191,20 @@ class Leg:
 
     def fields(self) -> dict[str, Any]:
         return {
-            "from": self.start, "to": self.goal, "profile": self.profile, "alpha": self.alpha,
-            "seed": self.seed, "n_via": self.n_via, "pareto": self.pareto,
+            "from": self.start,
+            "to": self.goal,
+            "profile": self.profile,
+            "alpha": self.alpha,
+            "seed": self.seed,
+            "n_via": self.n_via,
+            "pareto": self.pareto,
         }
 
     @property
     def key(self) -> str:
-        return _sha(_canon({"job": self.fields(), "cell": self.cell_hash,
-                            "options": dict(self.options)}))
+        return _sha(
+            _canon({"job": self.fields(), "cell": self.cell_hash, "options": dict(self.options)})
+        )
 
     def plan_options(self) -> PlanOptions:
         return PlanOptions(**dict(self.options))
@@ -229,48 +238,86 @@ class Job:
 
     def fields(self) -> dict[str, Any]:
         d: dict[str, Any] = (
-            {"cycle": list(self.cycle)} if self.cycle is not None
+            {"cycle": list(self.cycle)}
+            if self.cycle is not None
             else {"from": self.start, "to": self.goal}
         )
-        d.update(profile=self.profile, alpha=self.alpha, seed=self.seed, n_via=self.n_via,
-                 pareto=self.pareto)
+        d.update(
+            profile=self.profile,
+            alpha=self.alpha,
+            seed=self.seed,
+            n_via=self.n_via,
+            pareto=self.pareto,
+        )
         return d
 
     def describe(self) -> dict[str, Any]:
-        return {**self.fields(), "cell": self.cell, "cell_hash": self.cell_hash,
-                "options": dict(self.options)}
+        return {
+            **self.fields(),
+            "cell": self.cell,
+            "cell_hash": self.cell_hash,
+            "options": dict(self.options),
+        }
 
     @property
     def key(self) -> str:
-        return _sha(_canon({"job": self.fields(), "cell": self.cell_hash,
-                            "options": dict(self.options)}))
+        return _sha(
+            _canon({"job": self.fields(), "cell": self.cell_hash, "options": dict(self.options)})
+        )
 
     @property
     def name(self) -> str:
-        route = ("cycle_" + "-".join(self.cycle)) if self.cycle is not None else (
-            f"{self.start}-{self.goal}")
+        route = (
+            ("cycle_" + "-".join(self.cycle))
+            if self.cycle is not None
+            else (f"{self.start}-{self.goal}")
+        )
         extra = f"_v{self.n_via}" if self.n_via != 4 else ""
         extra += "_pareto" if self.pareto else ""
-        return _slug(f"{route}_{self.profile}_a{_fmt(self.alpha)}_s{self.seed}{extra}"
-                     ) + f"_{self.key[:8]}"
+        return (
+            _slug(f"{route}_{self.profile}_a{_fmt(self.alpha)}_s{self.seed}{extra}")
+            + f"_{self.key[:8]}"
+        )
 
     def legs(self) -> list[Leg]:
-        pairs = (list(zip(self.cycle[:-1], self.cycle[1:], strict=True))
-                 if self.cycle is not None else [(self.start, self.goal)])
-        return [Leg(self.cell, self.cell_hash, str(a), str(b), self.profile, self.alpha,
-                    self.seed, self.n_via, self.pareto, self.options) for a, b in pairs]
+        pairs = (
+            list(zip(self.cycle[:-1], self.cycle[1:], strict=True))
+            if self.cycle is not None
+            else [(self.start, self.goal)]
+        )
+        return [
+            Leg(
+                self.cell,
+                self.cell_hash,
+                str(a),
+                str(b),
+                self.profile,
+                self.alpha,
+                self.seed,
+                self.n_via,
+                self.pareto,
+                self.options,
+            )
+            for a, b in pairs
+        ]
 
 
 def _plan_options(spec_opts: dict[str, Any], file: str | None) -> PlanOptions:
     try:
         return PlanOptions(**spec_opts)
     except InputError as exc:
-        raise InputError(exc.reason, file=file, field=f"options.{exc.field}",
-                         value=exc.value) from None
+        raise InputError(
+            exc.reason, file=file, field=f"options.{exc.field}", value=exc.value
+        ) from None
 
 
-def expand_jobs(spec: dict[str, Any] | JobsFile, *, base_dir: str | os.PathLike[str] | None = None,
-                file: str | None = None, options: PlanOptions | None = None) -> list[Job]:
+def expand_jobs(
+    spec: dict[str, Any] | JobsFile,
+    *,
+    base_dir: str | os.PathLike[str] | None = None,
+    file: str | None = None,
+    options: PlanOptions | None = None,
+) -> list[Job]:
     """The jobs of a jobs spec, each list field expanded into the cartesian product.
 
     ``base_dir`` resolves a relative cell path (the jobs file's folder; default: cwd);
@@ -291,8 +338,9 @@ def expand_jobs(spec: dict[str, Any] | JobsFile, *, base_dir: str | os.PathLike[
             assert e.from_ is not None and e.to is not None
             routes = [(a, b, None) for a, b in itertools.product(e.from_, e.to)]
         for (a, b, c), (prof, alpha, seed, nv, par) in itertools.product(routes, list(common)):
-            out.append(Job(a, b, c, prof, float(alpha), int(seed), int(nv), bool(par),
-                           ref, h, opt_items))
+            out.append(
+                Job(a, b, c, prof, float(alpha), int(seed), int(nv), bool(par), ref, h, opt_items)
+            )
     return out
 
 
@@ -302,8 +350,9 @@ def load_jobs(path: str | os.PathLike[str], options: PlanOptions | None = None) 
     data = read_yaml(p)
     if data is None:
         data = {}
-    return expand_jobs(validate_model(JobsFile, data, file=str(p)), base_dir=p.parent,
-                       file=str(p), options=options)
+    return expand_jobs(
+        validate_model(JobsFile, data, file=str(p)), base_dir=p.parent, file=str(p), options=options
+    )
 
 
 # ---------------------------------------------------------------------------- worker side
@@ -331,8 +380,11 @@ def _load_cell(ref: str, h: str) -> Any:
         else:
             got = _sha(Path(ref).read_bytes())
             if got != h:
-                raise InputError("the cell file changed since the jobs were made (hash "
-                                 "mismatch)", file=ref, field="cell")
+                raise InputError(
+                    "the cell file changed since the jobs were made (hash mismatch)",
+                    file=ref,
+                    field="cell",
+                )
             cell = Workcell.from_yaml(ref)
         cell.collision_model  # noqa: B018 - precompute the cached grids
         _CELLS[h] = cell
@@ -368,15 +420,21 @@ def run_leg(leg: Leg) -> LegOutcome:
     try:
         cell = _load_cell(leg.cell, leg.cell_hash)
         PLANS_RUN += 1
-        res = plan(cell, leg.start, leg.goal, profile=leg.profile, n_via=leg.n_via,
-                   alpha=leg.alpha, seed=leg.seed, pareto=leg.pareto,
-                   options=leg.plan_options())
+        res = plan(
+            cell,
+            leg.start,
+            leg.goal,
+            profile=leg.profile,
+            n_via=leg.n_via,
+            alpha=leg.alpha,
+            seed=leg.seed,
+            pareto=leg.pareto,
+            options=leg.plan_options(),
+        )
     except CloudtrajError as exc:
-        return LegOutcome("failed", f"{type(exc).__name__}: {exc}", None,
-                          time.perf_counter() - t0)
+        return LegOutcome("failed", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0)
     except Exception as exc:  # a bug must not sink the batch; report it as the reason
-        return LegOutcome("failed", f"{type(exc).__name__}: {exc}", None,
-                          time.perf_counter() - t0)
+        return LegOutcome("failed", f"{type(exc).__name__}: {exc}", None, time.perf_counter() - t0)
     status = "ok" if res.feasible else "infeasible"
     reason = "" if res.feasible else str(res.message)
     return LegOutcome(status, reason, res, time.perf_counter() - t0)
@@ -448,8 +506,10 @@ def _write_plan(directory: Path, res: Any, key: str, desc: dict[str, Any]) -> di
         t, s = res.sampled()
         to_csv(directory / "trajectory.csv", t, s.q, s.qd, s.qdd, s.qddd)
     d = res.to_dict()
-    atomic_write_text(directory / "plan.json",
-                      json.dumps({**d, "batch": {"key": key, "job": desc}}, indent=2) + "\n")
+    atomic_write_text(
+        directory / "plan.json",
+        json.dumps({**d, "batch": {"key": key, "job": desc}}, indent=2) + "\n",
+    )
     return d
 
 
@@ -484,10 +544,18 @@ def _stored(job: Job, out: Path) -> JobResult | None:
         lr = _read_json(d / _leg_dir(i, leg) / "plan.json")
         if lr is None or lr.get("batch", {}).get("key") != leg.key:
             return None
-        legs.append({"from": leg.start, "to": leg.goal, "status": rec["legs"][i]["status"],
-                     "reason": rec["legs"][i].get("reason", ""), "result": _strip(lr)})
-    return JobResult(job, "skipped", str(rec.get("reason", "")), rec, legs,
-                     float(rec.get("wall_time_s") or 0.0))
+        legs.append(
+            {
+                "from": leg.start,
+                "to": leg.goal,
+                "status": rec["legs"][i]["status"],
+                "reason": rec["legs"][i].get("reason", ""),
+                "result": _strip(lr),
+            }
+        )
+    return JobResult(
+        job, "skipped", str(rec.get("reason", "")), rec, legs, float(rec.get("wall_time_s") or 0.0)
+    )
 
 
 def _assemble(job: Job, outcomes: list[LegOutcome], out: Path | None) -> JobResult:
@@ -500,9 +568,19 @@ def _assemble(job: Job, outcomes: list[LegOutcome], out: Path | None) -> JobResu
         o = outcomes[0]
         if o.plan is None:
             if jdir is not None:
-                atomic_write_text(jdir / "error.json", json.dumps(
-                    {"key": job.key, "job": job.describe(), "status": o.status,
-                     "reason": o.reason}, indent=2) + "\n")
+                atomic_write_text(
+                    jdir / "error.json",
+                    json.dumps(
+                        {
+                            "key": job.key,
+                            "job": job.describe(),
+                            "status": o.status,
+                            "reason": o.reason,
+                        },
+                        indent=2,
+                    )
+                    + "\n",
+                )
             return JobResult(job, "failed", o.reason, None, None, wall)
         if jdir is not None:
             d = _write_plan(jdir, o.plan, job.key, job.describe())
@@ -515,21 +593,38 @@ def _assemble(job: Job, outcomes: list[LegOutcome], out: Path | None) -> JobResu
     for i, (leg, o) in enumerate(zip(legs, outcomes, strict=True)):
         d = None
         if o.plan is not None:
-            d = (_write_plan(jdir / _leg_dir(i, leg), o.plan, leg.key,
-                             {**leg.fields(), "cell": leg.cell, "cell_hash": leg.cell_hash,
-                              "options": dict(leg.options)})
-                 if jdir is not None else o.plan.to_dict())
-        leg_recs.append({"from": leg.start, "to": leg.goal, "status": o.status,
-                         "reason": o.reason, "result": d})
+            d = (
+                _write_plan(
+                    jdir / _leg_dir(i, leg),
+                    o.plan,
+                    leg.key,
+                    {
+                        **leg.fields(),
+                        "cell": leg.cell,
+                        "cell_hash": leg.cell_hash,
+                        "options": dict(leg.options),
+                    },
+                )
+                if jdir is not None
+                else o.plan.to_dict()
+            )
+        leg_recs.append(
+            {"from": leg.start, "to": leg.goal, "status": o.status, "reason": o.reason, "result": d}
+        )
         if o.status == "failed" and status != "failed":
             status, reason = "failed", f"leg {i} {leg.start}-{leg.goal}: {o.reason}"
         elif o.status == "infeasible" and status == "ok":
             status, reason = "infeasible", f"leg {i} {leg.start}-{leg.goal}: {o.reason}"
     if status == "failed":
         if jdir is not None:
-            atomic_write_text(jdir / "error.json", json.dumps(
-                {"key": job.key, "job": job.describe(), "status": status, "reason": reason},
-                indent=2) + "\n")
+            atomic_write_text(
+                jdir / "error.json",
+                json.dumps(
+                    {"key": job.key, "job": job.describe(), "status": status, "reason": reason},
+                    indent=2,
+                )
+                + "\n",
+            )
         return JobResult(job, status, reason, None, leg_recs, wall, plans)
     rs = [r["result"] for r in leg_recs]
     rec = {
@@ -541,15 +636,22 @@ def _assemble(job: Job, outcomes: list[LegOutcome], out: Path | None) -> JobResu
         "feasible": status == "ok",
         "cycle_time_s": float(sum(r["execution_time_s"] for r in rs)),
         "jerk_integral": float(sum(r["jerk_integral"] for r in rs)),
-        "min_clearance_m": min((r["min_clearance_m"] for r in rs
-                                if r["min_clearance_m"] is not None), default=None),
+        "min_clearance_m": min(
+            (r["min_clearance_m"] for r in rs if r["min_clearance_m"] is not None), default=None
+        ),
         "wall_time_s": wall,
         "legs": [
-            {"dir": _leg_dir(i, leg), "from": leg.start, "to": leg.goal, "status": lr["status"],
-             "reason": lr["reason"], "key": leg.key,
-             "execution_time_s": lr["result"]["execution_time_s"],
-             "jerk_integral": lr["result"]["jerk_integral"],
-             "min_clearance_m": lr["result"]["min_clearance_m"]}
+            {
+                "dir": _leg_dir(i, leg),
+                "from": leg.start,
+                "to": leg.goal,
+                "status": lr["status"],
+                "reason": lr["reason"],
+                "key": leg.key,
+                "execution_time_s": lr["result"]["execution_time_s"],
+                "jerk_integral": lr["result"]["jerk_integral"],
+                "min_clearance_m": lr["result"]["min_clearance_m"],
+            }
             for i, (leg, lr) in enumerate(zip(legs, leg_recs, strict=True))
         ],
     }
@@ -558,24 +660,35 @@ def _assemble(job: Job, outcomes: list[LegOutcome], out: Path | None) -> JobResu
     return JobResult(job, status, reason, rec, leg_recs, wall, plans)
 
 
-_COLUMNS = ["name", "kind", "status", "feasible", "execution_time_s", "jerk_integral",
-            "min_clearance_m", "wall_time_s", "reason"]
+_COLUMNS = [
+    "name",
+    "kind",
+    "status",
+    "feasible",
+    "execution_time_s",
+    "jerk_integral",
+    "min_clearance_m",
+    "wall_time_s",
+    "reason",
+]
 
 
 def _summary_rows(results: Sequence[JobResult]) -> list[dict[str, Any]]:
     rows = []
     for r in results:
-        rows.append({
-            "name": r.name,
-            "kind": "cycle" if r.job.is_cycle else "plan",
-            "status": r.status,
-            "feasible": "" if r.feasible is None else str(r.feasible).lower(),
-            "execution_time_s": r.execution_time_s,
-            "jerk_integral": r.jerk_integral,
-            "min_clearance_m": r.min_clearance_m,
-            "wall_time_s": r.wall_time_s,
-            "reason": r.reason,
-        })
+        rows.append(
+            {
+                "name": r.name,
+                "kind": "cycle" if r.job.is_cycle else "plan",
+                "status": r.status,
+                "feasible": "" if r.feasible is None else str(r.feasible).lower(),
+                "execution_time_s": r.execution_time_s,
+                "jerk_integral": r.jerk_integral,
+                "min_clearance_m": r.min_clearance_m,
+                "wall_time_s": r.wall_time_s,
+                "reason": r.reason,
+            }
+        )
     return rows
 
 
@@ -595,20 +708,39 @@ def write_summary(results: Sequence[JobResult], out: str | os.PathLike[str]) -> 
     w = csv.DictWriter(buf, fieldnames=_COLUMNS, lineterminator="\n")
     w.writeheader()
     for row in rows:
-        w.writerow({k: ("" if v is None else (repr(v) if isinstance(v, float) else v))
-                    for k, v in row.items()})
+        w.writerow(
+            {
+                k: ("" if v is None else (repr(v) if isinstance(v, float) else v))
+                for k, v in row.items()
+            }
+        )
     atomic_write_text(o / "summary.csv", buf.getvalue())
-    head = ["job", "kind", "status", "feasible", "execution / cycle time (s)", "jerk integral",
-            "min clearance (m)", "wall time (s)", "reason"]
+    head = [
+        "job",
+        "kind",
+        "status",
+        "feasible",
+        "execution / cycle time (s)",
+        "jerk integral",
+        "min clearance (m)",
+        "wall time (s)",
+        "reason",
+    ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in rows:
-        cells = [row["name"], row["kind"], row["status"], row["feasible"],
-                 _cell(row["execution_time_s"]), _cell(row["jerk_integral"], 2),
-                 _cell(row["min_clearance_m"]), _cell(row["wall_time_s"], 2),
-                 str(row["reason"]).replace("|", "\\|").replace("\n", " ")[:200]]
+        cells = [
+            row["name"],
+            row["kind"],
+            row["status"],
+            row["feasible"],
+            _cell(row["execution_time_s"]),
+            _cell(row["jerk_integral"], 2),
+            _cell(row["min_clearance_m"]),
+            _cell(row["wall_time_s"], 2),
+            str(row["reason"]).replace("|", "\\|").replace("\n", " ")[:200],
+        ]
         lines.append("| " + " | ".join(cells) + " |")
-    n = {s: sum(r.status == s for r in results) for s in ("ok", "infeasible", "failed",
-                                                          "skipped")}
+    n = {s: sum(r.status == s for r in results) for s in ("ok", "infeasible", "failed", "skipped")}
     lines += ["", f"{len(results)} jobs: " + ", ".join(f"{v} {k}" for k, v in n.items())]
     atomic_write_text(o / "summary.md", "# Batch summary\n\n" + "\n".join(lines) + "\n")
 
@@ -662,20 +794,29 @@ def plan_many(
     else:
         job_list = list(jobs)
         if options is not None or ref is not None:
-            opt_items = (tuple(sorted(dataclasses.asdict(options).items()))
-                         if options is not None else None)
-            job_list = [dataclasses.replace(
-                j, **({} if ref is None else {"cell": ref, "cell_hash": h}),
-                **({} if opt_items is None else {"options": opt_items})) for j in job_list]
+            opt_items = (
+                tuple(sorted(dataclasses.asdict(options).items())) if options is not None else None
+            )
+            job_list = [
+                dataclasses.replace(
+                    j,
+                    **({} if ref is None else {"cell": ref, "cell_hash": h}),
+                    **({} if opt_items is None else {"options": opt_items}),
+                )
+                for j in job_list
+            ]
     if wc is not None:
         # the in-process cache serves the serial run without reloading the given cell
         _CELLS.setdefault(h or f"obj-{id(wc)}", wc)
         if h is None:
-            job_list = [dataclasses.replace(j, cell="<object>", cell_hash=f"obj-{id(wc)}")
-                        for j in job_list]
+            job_list = [
+                dataclasses.replace(j, cell="<object>", cell_hash=f"obj-{id(wc)}") for j in job_list
+            ]
             if client is not None:
-                raise InputError("a Workcell without a source file cannot be sent to "
-                                 "workers; pass its path", field="cell")
+                raise InputError(
+                    "a Workcell without a source file cannot be sent to workers; pass its path",
+                    field="cell",
+                )
     out_dir = None if out is None else Path(out)
     total = len(job_list)
     results: list[JobResult | None] = [None] * total
@@ -712,8 +853,7 @@ def plan_many(
         outcomes[k] = o
         for i in users[k]:
             if results[i] is None and all(lg.key in outcomes for lg in legs_of[i]):
-                finish(i, _assemble(job_list[i], [outcomes[lg.key] for lg in legs_of[i]],
-                                    out_dir))
+                finish(i, _assemble(job_list[i], [outcomes[lg.key] for lg in legs_of[i]], out_dir))
 
     if client is None:
         for k, leg in unique.items():
@@ -727,8 +867,9 @@ def plan_many(
                 client.run(warm, *c)
         run_id = uuid.uuid4().hex[:8]
         futures = {
-            client.submit(run_leg, leg, key=f"cloudtraj-leg-{k[:16]}-{run_id}", pure=False,
-                          retries=2): k
+            client.submit(
+                run_leg, leg, key=f"cloudtraj-leg-{k[:16]}-{run_id}", pure=False, retries=2
+            ): k
             for k, leg in unique.items()
         }
         for fut in as_completed(futures):
@@ -767,9 +908,15 @@ def local_client(workers: int | None = None, *, scheduler: str | None = None) ->
         with Client(scheduler) as client:
             yield client
         return
-    with LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                      processes=True, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         yield client
 
 

@@ -23,7 +23,10 @@ def run(*args: str):
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     """The real console script in a subprocess (what a user sees)."""
     return subprocess.run(
-        [sys.executable, "-m", "cloudtraj.cli", *args], capture_output=True, text=True, cwd=cwd,
+        [sys.executable, "-m", "cloudtraj.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
         timeout=600,
     )
 
@@ -37,8 +40,16 @@ def demo_out(tmp_path_factory) -> Path:
 
 
 def test_demo_outputs_exist(demo_out):
-    for name in ("report.md", "report.html", "viewer.html", "results.json", "jerk_profiles.png",
-                 "map_top.png", "map_iso.png", "pareto_front.png"):
+    for name in (
+        "report.md",
+        "report.html",
+        "viewer.html",
+        "results.json",
+        "jerk_profiles.png",
+        "map_top.png",
+        "map_iso.png",
+        "pareto_front.png",
+    ):
         assert (demo_out / name).stat().st_size > 1000, name
     cases = sorted(p.name for p in (demo_out / "cases").iterdir())
     assert "original" in cases and len(cases) == 10
@@ -64,13 +75,35 @@ def test_demo_tables_agree_with_json(demo_out):
 
 def test_plan_export_check_round_trip(tmp_path):
     out = tmp_path / "p"
-    r = run("plan", "demo", "--from", "M1", "--to", "M2", "--profile", "sextic-via", "--alpha",
-            "0.5", "--seed", "1", "--out", str(out), "--pop-size", "24", "--generations", "12",
-            "--no-figures")
+    r = run(
+        "plan",
+        "demo",
+        "--from",
+        "M1",
+        "--to",
+        "M2",
+        "--profile",
+        "sextic-via",
+        "--alpha",
+        "0.5",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--pop-size",
+        "24",
+        "--generations",
+        "12",
+        "--no-figures",
+    )
     assert r.exit_code == 0, r.output
     plan = json.loads((out / "plan.json").read_text())
     assert plan["feasible"] and plan["profile"] == "sextic-via"
-    for fmt, name in (("rapid", "plan_rapid.mod"), ("ros", "plan_ros.yaml"), ("csv", "plan_csv.csv")):
+    for fmt, name in (
+        ("rapid", "plan_rapid.mod"),
+        ("ros", "plan_ros.yaml"),
+        ("csv", "plan_csv.csv"),
+    ):
         r = run("export", str(out / "plan.json"), "--format", fmt)
         assert r.exit_code == 0, r.output
         assert (out / name).stat().st_size > 500
@@ -101,8 +134,23 @@ def test_check_reports_the_colliding_quintic(tmp_path):
 
 
 def test_plan_without_feasible_result_exits_1(tmp_path):
-    r = run("plan", "demo", "--from", "M1", "--to", "M2", "--profile", "quintic", "--out",
-            str(tmp_path), "--pop-size", "8", "--generations", "2", "--no-figures")
+    r = run(
+        "plan",
+        "demo",
+        "--from",
+        "M1",
+        "--to",
+        "M2",
+        "--profile",
+        "quintic",
+        "--out",
+        str(tmp_path),
+        "--pop-size",
+        "8",
+        "--generations",
+        "2",
+        "--no-figures",
+    )
     assert r.exit_code == 1
     assert "collision" in r.output
 
@@ -140,8 +188,16 @@ def test_bad_files_exit_2(tmp_path):
     wp.write_text("0,0,0,0,0,0\n0.5,0.2,0,0,0,0\n")
     r = run("retime", str(wp), "--vmax", "1,1,x", "--amax", "1", "--jmax", "1")
     assert r.exit_code == 2 and "--vmax" in r.output
-    r = run("retime", str(wp), "--vmax", "1,1,1,1,1,1", "--amax", "5,5,5,5,5,5", "--jmax",
-            "-1,50,50,50,50,50")
+    r = run(
+        "retime",
+        str(wp),
+        "--vmax",
+        "1,1,1,1,1,1",
+        "--amax",
+        "5,5,5,5,5,5",
+        "--jmax",
+        "-1,50,50,50,50,50",
+    )
     assert r.exit_code == 2
     r = run("export", str(wp), "--format", "pdf")
     assert r.exit_code == 2 and "--format" in r.output
@@ -165,8 +221,20 @@ def test_retime_command(tmp_path):
     wp = tmp_path / "wp.csv"
     wp.write_text("0,0,0,0,0,0\n0.5,0.2,-0.1,0,0.3,0\n1.0,0.1,0.2,0.5,0.3,1.0\n")
     out = tmp_path / "r.csv"
-    r = run("retime", str(wp), "--vmax", "1.9,1.5,1.5,3.3,2.4,4", "--amax", "5,5,7,40,27,59",
-            "--jmax", "50,50,70,400,270,590", "--alpha", "0.5", "--out", str(out))
+    r = run(
+        "retime",
+        str(wp),
+        "--vmax",
+        "1.9,1.5,1.5,3.3,2.4,4",
+        "--amax",
+        "5,5,7,40,27,59",
+        "--jmax",
+        "50,50,70,400,270,590",
+        "--alpha",
+        "0.5",
+        "--out",
+        str(out),
+    )
     assert r.exit_code == 0, r.output
     rows = np.loadtxt(out, delimiter=",", comments="#", skiprows=1)
     qd = rows[:, 7:13]

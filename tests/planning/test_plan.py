@@ -73,10 +73,24 @@ def test_same_seed_same_json(cell, tmp_path):
     assert json.dumps(_strip(a.to_dict())) == json.dumps(_strip(b.to_dict()))
     pj, pc = a.save(tmp_path)
     data = json.loads(pj.read_text())
-    for key in ("profile", "alpha", "execution_time_s", "jerk_integral", "objective",
-                "via_points_xyz", "via_points_q", "segment_times_s", "peak_ratios",
-                "min_clearance_m", "collision_free", "feasible", "tcp_path_length_m",
-                "evaluations", "wall_time_s", "seed"):
+    for key in (
+        "profile",
+        "alpha",
+        "execution_time_s",
+        "jerk_integral",
+        "objective",
+        "via_points_xyz",
+        "via_points_q",
+        "segment_times_s",
+        "peak_ratios",
+        "min_clearance_m",
+        "collision_free",
+        "feasible",
+        "tcp_path_length_m",
+        "evaluations",
+        "wall_time_s",
+        "seed",
+    ):
         assert key in data
     rows = np.loadtxt(pc, delimiter=",", skiprows=1)
     assert rows.shape[1] == 1 + 4 * 6
@@ -101,8 +115,15 @@ def test_verification_catches_an_infeasible_trajectory(cell):
 
 
 def test_original_quintic_collides(cell):
-    res = plan(cell, "M1", "M2", profile="quintic", alpha=0.5, seed=0,
-               options=replace(FAST, collision=False))
+    res = plan(
+        cell,
+        "M1",
+        "M2",
+        profile="quintic",
+        alpha=0.5,
+        seed=0,
+        options=replace(FAST, collision=False),
+    )
     assert not res.feasible and not res.collision_free
     assert any("collision" in v and "M2" in v for v in res.violations)
 

@@ -20,7 +20,9 @@ def test_rnea_matches_pinocchio(robot, rng):
     ref = np.array([pin.rnea(model, data, q[k], qd[k], qdd[k]) for k in range(300)])
     np.testing.assert_allclose(ours, ref, rtol=1e-10, atol=1e-8)
     # the shapes broadcast and a single state gives the same row
-    np.testing.assert_allclose(r.inverse_dynamics(q[3], qd[3], qdd[3]), ours[3] - r.balancer_torque(q[3]))
+    np.testing.assert_allclose(
+        r.inverse_dynamics(q[3], qd[3], qdd[3]), ours[3] - r.balancer_torque(q[3])
+    )
 
 
 def test_mass_matrix_consistency(robot, rng):
@@ -81,13 +83,30 @@ def test_yaml_robot_loads(tmp_path):
 @pytest.mark.parametrize(
     ("edit", "match"),
     [
-        (("velocity: [1, 1, 1, 1, 1, 1]", ""), r"field 'limits.velocity': required field is missing"),
+        (
+            ("velocity: [1, 1, 1, 1, 1, 1]", ""),
+            r"field 'limits.velocity': required field is missing",
+        ),
         (("velocity: [1, 1, 1, 1, 1, 1]", "velocity: [1, 1, x, 1, 1, 1]"), r"limits.velocity.2"),
-        (("d: [0.78, 0, 0, 1.142, 0, 0.2]", "d: [0.78, 0, 0, 1.142, 0]"), r"DH table 'a' has 6 entries, 'd' has 5"),
-        (("a: [0.32, 1.075, 0.2, 0, 0, 0], alpha: [-1.5708, 0, -1.5708, -1.5708, 1.5708, 0]",
-          "a: [0.32], alpha: [0], theta_offset: [0]"), r"DH table 'a' has 1 entries"),
-        (("torque: [1, 1, 1, 1, 1, 1]", "torque: [1, 1, -5, 1, 1, 1]"), r"limits.torque\[2\]': joint 3 limit must be > 0"),
-        (("[[-2, 2], [-2, 2]", "[[2, -2], [-2, 2]"), r"limits.position\[0\]': position bounds are inverted"),
+        (
+            ("d: [0.78, 0, 0, 1.142, 0, 0.2]", "d: [0.78, 0, 0, 1.142, 0]"),
+            r"DH table 'a' has 6 entries, 'd' has 5",
+        ),
+        (
+            (
+                "a: [0.32, 1.075, 0.2, 0, 0, 0], alpha: [-1.5708, 0, -1.5708, -1.5708, 1.5708, 0]",
+                "a: [0.32], alpha: [0], theta_offset: [0]",
+            ),
+            r"DH table 'a' has 1 entries",
+        ),
+        (
+            ("torque: [1, 1, 1, 1, 1, 1]", "torque: [1, 1, -5, 1, 1, 1]"),
+            r"limits.torque\[2\]': joint 3 limit must be > 0",
+        ),
+        (
+            ("[[-2, 2], [-2, 2]", "[[2, -2], [-2, 2]"),
+            r"limits.position\[0\]': position bounds are inverted",
+        ),
     ],
 )
 def test_bad_robot_file(tmp_path, edit, match):
@@ -100,8 +119,10 @@ def test_bad_robot_file(tmp_path, edit, match):
 
 
 def test_dh_wrong_row_count(tmp_path):
-    text = BASE.replace("d: [0.78, 0, 0, 1.142, 0, 0.2], a: [0.32, 1.075, 0.2, 0, 0, 0], alpha: [-1.5708, 0, -1.5708, -1.5708, 1.5708, 0]",
-                        "d: [0.78, 0], a: [0.32, 1.0], alpha: [0, 0]")
+    text = BASE.replace(
+        "d: [0.78, 0, 0, 1.142, 0, 0.2], a: [0.32, 1.075, 0.2, 0, 0, 0], alpha: [-1.5708, 0, -1.5708, -1.5708, 1.5708, 0]",
+        "d: [0.78, 0], a: [0.32, 1.0], alpha: [0, 0]",
+    )
     with pytest.raises(InputError, match=r"kinematics.dh.d': the DH table must have 6 rows"):
         Robot.from_yaml(_write(tmp_path, text))
 

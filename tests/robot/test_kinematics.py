@@ -42,7 +42,9 @@ def test_abb_zero_pose(robot):
     F = robot.link_frames(np.zeros(6))
     np.testing.assert_allclose(F[2, :3, 3], [0.32, 0, 0.78], atol=1e-12)  # joint 2
     np.testing.assert_allclose(F[3, :3, 3], [0.32, 0, 0.78 + 1.075], atol=1e-12)  # joint 3
-    np.testing.assert_allclose(F[-1, :3, 3], [0.32 + 1.142 + 0.2, 0, 0.78 + 1.075 + 0.2], atol=1e-12)
+    np.testing.assert_allclose(
+        F[-1, :3, 3], [0.32 + 1.142 + 0.2, 0, 0.78 + 1.075 + 0.2], atol=1e-12
+    )
     # positive q2 tips the lower arm forward (+x)
     F2 = robot.link_frames(np.array([0, 0.3, 0, 0, 0, 0.0]))
     assert F2[3, 0, 3] > 0.32 + 0.3
@@ -144,8 +146,15 @@ def test_ik_agrees_with_py_opw_kinematics(robot, rng):
     """An independent OPW implementation (rs-opw-kinematics) finds the same configurations."""
     opw = pytest.importorskip("py_opw_kinematics")
     km = opw.KinematicModel(
-        a1=0.32, a2=-0.2, b=0.0, c1=0.78, c2=1.075, c3=1.142, c4=0.2,
-        offsets=(0, 0, -np.pi / 2, 0, 0, 0), flip_axes=(False,) * 6,
+        a1=0.32,
+        a2=-0.2,
+        b=0.0,
+        c1=0.78,
+        c2=1.075,
+        c3=1.142,
+        c4=0.2,
+        offsets=(0, 0, -np.pi / 2, 0, 0, 0),
+        flip_axes=(False,) * 6,
     )
     ref = opw.Robot(km, degrees=False)
     q = rng.uniform(-1.0, 1.0, (30, 6))
@@ -192,5 +201,30 @@ def test_compiled_rnea_matches_numpy_rnea(robot, rng):
     r = robot.with_payload(100.0, [0.1, 0, 0.3], np.diag([3.0, 2.0, 1.0]))
     q, qd, qdd = (rng.uniform(-3, 3, (200, 6)) for _ in range(3))
     ref = rnea(r.placements, r.axes, r.flange, *r._dyn_params, q, qd, qdd)
-    np.testing.assert_allclose(r.inverse_dynamics(q, qd, qdd) + r.balancer_torque(q), ref,
-                               rtol=1e-11, atol=1e-8)
+    np.testing.assert_allclose(
+        r.inverse_dynamics(q, qd, qdd) + r.balancer_torque(q), ref, rtol=1e-11, atol=1e-8
+    )
+
+
+def test_urdf_chain_gets_a_verified_analytic_ik(ros_urdf, rng):
+    """The ROS-Industrial URDF names no OPW parameters; they are recognised from the chain."""
+    r = Robot.from_urdf(ros_urdf)
+    assert r.opw is not None
+    assert (r.opw.a1, r.opw.c1, r.opw.c2) == pytest.approx((0.32, 0.78, 1.075))
+    assert (r.opw.a2, r.opw.c3, r.opw.c4) == pytest.approx((-0.2, 1.392, 0.2))
+    q = rng.uniform(np.maximum(r.limits.lower, -2.5), np.minimum(r.limits.upper, 2.5), (500, 6))
+    q[:, 4] = np.where(np.abs(q[:, 4]) < 0.05, 0.3, q[:, 4])
+    qn, ok = r.ik_nearest_batch(r.fk(q), q)
+    assert ok.all()
+    np.testing.assert_allclose(qn, q, atol=1e-7)
+
+
+def test_non_opw_chain_gets_no_ik(tmp_path):
+    """A chain whose wrist is not spherical is not mistaken for an OPW arm."""
+    from cloudtraj.robot.kinematics import opw_from_chain
+
+    r = Robot.irb6640()
+    P = r.placements.copy()
+    P[4, 1, 3] += 0.05  # offset joint 5 sideways: axes 4-6 no longer meet
+    assert opw_from_chain(P, r.axes, r.flange) is None
+    assert opw_from_chain(r.placements, r.axes, r.flange) is not None

@@ -367,12 +367,14 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
     data["robot"] = {"urdf": str(ros_urdf.resolve())}
     data["collision"]["spacing"] = 0.05
     path = _write(tmp_path / "urdf_cell.yaml", data)
-    # The URDF carries no OPW parameters, so stations cannot be solved (no analytic IK):
-    # validation refuses the cell; without validation it loads and `check` works.
-    with pytest.raises(ValueError, match="no OPW parameters"):
-        Workcell.from_yaml(path)
+    # The URDF carries no OPW parameters; the loader recognises the ortho-parallel chain
+    # with its spherical wrist (forearm 1.392 m on the 185/2.8) and verifies the analytic IK.
     cell = Workcell.from_yaml(path, validate=False)
-    assert cell.robot.opw is None
+    assert cell.robot.opw is not None
+    assert cell.robot.opw.c3 == pytest.approx(1.392) and cell.robot.opw.c4 == pytest.approx(0.2)
+    q_ref = np.array([0.3, 0.4, -0.2, 0.5, 0.7, -0.4])
+    q_back = cell.robot.ik_nearest(cell.robot.fk(q_ref), q_ref)
+    np.testing.assert_allclose(q_back, q_ref, atol=1e-8)
     clouds = cell.link_clouds
     assert all(c is not None for c in clouds)
     sh = cell.robot.shapes[4][0]

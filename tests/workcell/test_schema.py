@@ -101,8 +101,7 @@ def test_unknown_field_is_refused(tmp_path):
 
 def test_station_naming_an_unknown_machine(tmp_path):
     path = _cell(tmp_path, lambda d: d["stations"][0].__setitem__("machine", "M9"))
-    # a cross-field check of the whole file: pydantic reports it at the root
-    with pytest.raises(InputError, match=re.escape(str(path)) + ".*'S' names machine 'M9'"):
+    with pytest.raises(InputError, match=_msg(path, "stations[0].machine", "names machine 'M9'")):
         Workcell.from_yaml(path)
 
 

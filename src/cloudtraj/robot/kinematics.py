@@ -317,3 +317,48 @@ def check_q(q: object, n: int, name: str = "q") -> Array:
     if not np.all(np.isfinite(arr)):
         raise InputError(f"{name} contains NaN or inf")
     return arr
+
+
+def opw_from_chain(placements: Array, axes: Array, flange: Array) -> OPWParameters | None:
+    """OPW parameters of an aligned chain (see :func:`align_to_zero`), when it is one.
+
+    Recognises the common industrial layout (ABB, KUKA-like with sign changes): axis 1 along
+    +-z, axes 2, 3 and 5 along +-y, axes 4 and 6 along +-x at q = 0, with axes 4-6 meeting
+    in one point (a spherical wrist), the flange on axis 6 and its z axis along axis 6.
+    The zero pose is taken as ABB's (upper arm horizontal), so joint 3 gets an OPW offset of
+    -pi/2. Returns None when the chain does not fit; callers should verify by a round trip.
+    """
+    if placements.shape[0] != 6:
+        return None
+    want = ("z", "y", "y", "x", "y", "x")
+    signs = []
+    for a, w in zip(axes, want, strict=True):
+        k = "xyz".index(w)
+        if abs(abs(a[k]) - 1.0) > 1e-9 or np.abs(np.delete(a, k)).max() > 1e-9:
+            return None
+        signs.append(float(np.sign(a[k])))
+    p = np.cumsum(placements[:, :3, 3], axis=0)  # joint origins at q = 0
+    p6 = p[5] + flange[:3, 3]
+    # joint 4 and 6 axes are lines along x; the wrist centre is joint 5's origin
+    wc = p[4]
+    if abs(p[3, 1] - wc[1]) > 1e-9 or abs(p[3, 2] - wc[2]) > 1e-9:
+        return None
+    if abs(p6[1] - wc[1]) > 1e-9 or abs(p6[2] - wc[2]) > 1e-9 or abs(p[5, 1] - wc[1]) > 1e-9:
+        return None
+    if np.abs(flange[:3, 2] - np.array([1.0, 0.0, 0.0])).max() > 1e-9:
+        return None
+    a1 = float(p[1, 0] - p[0, 0])
+    b = float(p[1, 1] - p[0, 1])
+    if abs(wc[1] - p[1, 1]) > 1e-9 or abs(p[2, 1] - p[1, 1]) > 1e-9:
+        return None
+    c1 = float(p[1, 2])
+    if abs(p[2, 0] - p[1, 0]) > 1e-9:
+        return None
+    c2 = float(p[2, 2] - p[1, 2])
+    c3 = float(wc[0] - p[2, 0])
+    a2 = float(-(wc[2] - p[2, 2]))
+    c4 = float(p6[0] - wc[0])
+    off = (0.0, 0.0, -np.pi / 2 * signs[2], 0.0, 0.0, 0.0)
+    return OPWParameters(
+        a1=a1, a2=a2, b=b, c1=c1, c2=c2, c3=c3, c4=c4, offsets=off, signs=tuple(signs)
+    )

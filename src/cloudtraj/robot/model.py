@@ -11,6 +11,7 @@ Examples
 
 from __future__ import annotations
 
+import logging
 import os
 import warnings
 from dataclasses import dataclass, field, replace
@@ -36,6 +37,7 @@ from cloudtraj.robot.kinematics import (
 )
 
 Array = NDArray[np.float64]
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -461,7 +463,7 @@ class Robot:
                 )
             )
             link_names[k] = go.name.rsplit("_", 1)[0] if k else link_names[k]
-        return cls(
+        robot = cls(
             name=full.name or p.stem,
             joint_names=names,
             placements=placements,
@@ -476,6 +478,34 @@ class Robot:
             opw=opw,
             source=str(p),
         )
+        if opw is None:
+            robot = robot._with_detected_opw()
+        return robot
+
+    def _with_detected_opw(self) -> Robot:
+        """Enable the analytic IK when the chain is ortho-parallel with a spherical wrist,
+        checked by an FK -> IK round trip on random configurations; else return self."""
+        from cloudtraj.robot.kinematics import opw_from_chain
+
+        par = opw_from_chain(self.placements, self.axes, self.flange)
+        if par is None:
+            return self
+        cand = replace(self, opw=par)
+        rng = np.random.default_rng(0)
+        q = rng.uniform(
+            np.maximum(self.limits.lower, -2.5),
+            np.minimum(self.limits.upper, 2.5),
+            (64, self.n_joints),
+        )
+        q[:, 4] = np.where(np.abs(q[:, 4]) < 0.05, 0.5, q[:, 4])
+        T = cand.fk(q)
+        sols = cand.ik(T)
+        qs = np.where(sols.valid[..., None], sols.q, 0.0)
+        err = np.abs(cand.fk(qs) - T[:, None]).max(axis=(-1, -2))
+        if not sols.valid.any(-1).all() or err[sols.valid].max() > 1e-8:
+            log.info("chain of %s looks ortho-parallel but fails the IK round trip", self.name)
+            return self
+        return cand
 
     # ------------------------------------------------------------------ properties
     @property

@@ -174,7 +174,15 @@ class Workcell:
                 Machine(m.name, local.transform(pose_matrix(m.pose.xyz, m.pose.rpy_deg)))
             )
         stations = {}
-        for s in spec.stations:
+        mnames = [m.name for m in spec.machines]
+        for i, s in enumerate(spec.stations):
+            if s.machine is not None and s.machine not in mnames:
+                raise InputError(
+                    f"names machine '{s.machine}', which is not defined; the machines are "
+                    f"{', '.join(mnames) or 'none'}",
+                    file=file,
+                    field=f"stations[{i}].machine",
+                )
             T = pose_matrix(s.tcp.xyz, s.tcp.rpy_deg)
             T[:3, 3] += np.asarray(s.approach)
             stations[s.name] = Station(s.name, s.machine, T)

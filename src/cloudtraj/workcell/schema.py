@@ -124,9 +124,4 @@ class CellSpec(_Strict):
         snames = [s.name for s in self.stations]
         if len(set(snames)) != len(snames):
             raise ValueError("station names must be unique")
-        for s in self.stations:
-            if s.machine is not None and s.machine not in mnames:
-                raise ValueError(
-                    f"station '{s.name}' names machine '{s.machine}', which is not defined"
-                )
         return self
