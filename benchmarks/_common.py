@@ -26,4 +26,7 @@ def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
 
 def row(what: str, ours: float, theirs: float, unit: str) -> str:
     """One line: our rate, the alternative's, and the ratio."""
-    return f"{what:<34} ours {ours:>14,.0f} {unit}   alternative {theirs:>12,.0f} {unit}   ratio {ours / theirs:>7.1f}x"
+    return (
+        f"{what:<34} ours {ours:>14,.0f} {unit}   alternative {theirs:>12,.0f} {unit}"
+        f"   ratio {ours / theirs:>7.1f}x"
+    )

@@ -27,12 +27,24 @@ def main() -> None:
 
     from cloudtraj import batch
 
-    opts = ({"pop_size": 16, "generations": 4, "refine_iterations": 0} if a.quick
-            else {"pop_size": 32, "generations": 16, "refine_iterations": 5})
-    spec = {"cell": "demo", "options": opts, "jobs": [
-        {"from": "M1", "to": "M2", "profile": ["quintic", "quintic-via", "sextic-via", "bspline"],
-         "alpha": [0.25, 0.75], "seed": [1, 2]},
-    ]}
+    opts = (
+        {"pop_size": 16, "generations": 4, "refine_iterations": 0}
+        if a.quick
+        else {"pop_size": 24, "generations": 10, "refine_iterations": 3}
+    )
+    spec = {
+        "cell": "demo",
+        "options": opts,
+        "jobs": [
+            {
+                "from": "M1",
+                "to": "M2",
+                "profile": ["quintic", "quintic-via", "sextic-via", "bspline"],
+                "alpha": [0.25, 0.75],
+                "seed": [1, 2],
+            },
+        ],
+    }
     jobs = batch.expand_jobs(spec)
     print(f"{len(jobs)} jobs, options {opts}")
 
@@ -57,17 +69,24 @@ def main() -> None:
         par = batch.plan_many(jobs, client=client)
         t_par = time.perf_counter() - t0
         print(f"cluster: 16 jobs on {a.workers} workers             {t_par:8.2f} s")
-        print(f"speed-up                                {t_ser / t_par:8.2f} x "
-              f"(target >= 1.7x on 2 cores)")
+        print(
+            f"speed-up                                {t_ser / t_par:8.2f} x "
+            f"(target >= 1.7x on 2 cores)"
+        )
 
         def strip(r: batch.JobResult) -> object:
             return {k: v for k, v in (r.result or {}).items() if k != "wall_time_s"}
 
-        same = all(strip(x) == strip(y) and x.status == y.status
-                   for x, y in zip(ser, par, strict=True))
+        same = all(
+            strip(x) == strip(y) and x.status == y.status for x, y in zip(ser, par, strict=True)
+        )
         print(f"cluster results equal serial, to the bit: {same}")
-        print("statuses: " + ", ".join(f"{s} {sum(r.status == s for r in par)}"
-                                       for s in ("ok", "infeasible", "failed")))
+        print(
+            "statuses: "
+            + ", ".join(
+                f"{s} {sum(r.status == s for r in par)}" for s in ("ok", "infeasible", "failed")
+            )
+        )
 
         n = 200
         client.gather(client.map(_noop, range(n), pure=False))  # warm-up

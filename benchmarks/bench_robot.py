@@ -37,7 +37,7 @@ def main() -> None:
     def pin_fk() -> None:
         for k in range(M):
             pin.framesForwardKinematics(model, data, q[k])
-            data.oMf[fid].homogeneous
+            _ = data.oMf[fid].homogeneous
 
     def pin_id() -> None:
         for k in range(M):
@@ -60,8 +60,17 @@ def main() -> None:
         import py_opw_kinematics as opw
         from scipy.spatial.transform import RigidTransform
 
-        km = opw.KinematicModel(a1=0.32, a2=-0.2, b=0.0, c1=0.78, c2=1.075, c3=1.142, c4=0.2,
-                                offsets=(0, 0, -np.pi / 2, 0, 0, 0), flip_axes=(False,) * 6)
+        km = opw.KinematicModel(
+            a1=0.32,
+            a2=-0.2,
+            b=0.0,
+            c1=0.78,
+            c2=1.075,
+            c3=1.142,
+            c4=0.2,
+            offsets=(0, 0, -np.pi / 2, 0, 0, 0),
+            flip_axes=(False,) * 6,
+        )
         ref = opw.Robot(km, degrees=False)
         poses = [RigidTransform.from_matrix(T[k]) for k in range(2000)]
 
@@ -73,8 +82,10 @@ def main() -> None:
         print(row("IK (targets)", len(T) / t_ik, 2000 / t_ref, "tgt/s"))
         print(row("IK (solutions in bounds)", n_sol / t_ik, ref_sols / t_ref, "sol/s"))
     except ImportError:
-        print(f"IK: ours {len(T) / t_ik:,.0f} targets/s, {n_sol / t_ik:,.0f} solutions/s "
-              "(py-opw-kinematics not installed: no yardstick)")
+        print(
+            f"IK: ours {len(T) / t_ik:,.0f} targets/s, {n_sol / t_ik:,.0f} solutions/s "
+            "(py-opw-kinematics not installed: no yardstick)"
+        )
 
 
 if __name__ == "__main__":

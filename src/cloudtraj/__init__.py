@@ -32,7 +32,27 @@ _EXPORTS: dict[str, str] = {
     "CollisionError": "cloudtraj.errors",
 }
 
-__all__ = sorted(_EXPORTS) + ["__version__"]
+__all__ = [
+    "CloudtrajError",
+    "CollisionError",
+    "InputError",
+    "NoPlanError",
+    "PiecewisePolynomial",
+    "PlanOptions",
+    "PlanResult",
+    "PointCloud",
+    "Quintic",
+    "QuinticBSpline",
+    "Robot",
+    "SexticVia",
+    "TwoQuintics",
+    "UnreachableError",
+    "Workcell",
+    "plan",
+    "plan_many",
+    "retime",
+    "__version__",
+]
 
 if TYPE_CHECKING:  # pragma: no cover
     from cloudtraj.batch import plan_many

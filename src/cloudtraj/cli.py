@@ -358,7 +358,8 @@ def retime(
 ) -> None:
     """Time-jerk retiming of a quintic B-spline through given joint waypoints.
 
-    Example: [bold]cloudtraj retime wp.csv --vmax 1.9,1.5,1.5,3.3,2.4,4 --amax 5,5,7,40,27,59 --jmax 50,50,70,400,270,590[/]
+    Example: [bold]cloudtraj retime wp.csv --vmax 1.9,1.5,1.5,3.3,2.4,4
+    --amax 5,5,7,40,27,59 --jmax 50,50,70,400,270,590[/]
     """
     console = _console()
 

@@ -23,7 +23,7 @@ def _pin_flange(model, data, q, frame="tool0"):
 
 
 def test_dh_fk_matches_ros_chain_through_pinocchio(robot, ros_urdf, rng, tmp_path):
-    """Table 6.1 DH with the documented offsets equals the ROS-Industrial chain (1.142 m forearm)."""
+    """Table 6.1 DH with the documented offsets equals the ROS-Industrial chain, 1.142 m forearm."""
     path = tmp_path / "irb6640_235.urdf"
     path.write_text(_ros_chain_urdf(ros_urdf, 1.142))
     model = pin.buildModelFromUrdf(str(path))

@@ -16,7 +16,7 @@ from cloudtraj._io import atomic_write_text
 Array = NDArray[np.float64]
 
 
-class PlanStatus(str, enum.Enum):
+class PlanStatus(enum.StrEnum):
     """How a plan ended."""
 
     FEASIBLE = "feasible"

@@ -1,7 +1,8 @@
 """Compiled (numba) kernels for the hot paths of the robot layer: FK and RNEA.
 
-FK runs on a chain aligned to the base at q = 0 (:func:`cloudtraj.robot.kinematics.align_to_zero`)
-with principal joint axes. RNEA takes the chain in a precomputed form (:func:`chain_terms`): for joint i,
+FK runs on a chain aligned to the base at q = 0
+(:func:`cloudtraj.robot.kinematics.align_to_zero`) with principal joint axes. RNEA takes
+the chain in a precomputed form (:func:`chain_terms`): for joint i,
 ``P_i Rot(axis_i, q) = A_i + sin(q) B_i + (1 - cos(q)) C_i`` (Rodrigues), with
 ``A = P``, ``B = P K`` and ``C = P K^2`` for the axis' skew matrix K. The numpy versions
 in :mod:`cloudtraj.robot.kinematics` and :mod:`cloudtraj.robot.dynamics` are their
