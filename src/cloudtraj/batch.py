@@ -325,7 +325,7 @@ def expand_jobs(
     Raises InputError naming the file and the field path.
     """
     js = spec if isinstance(spec, JobsFile) else validate_model(JobsFile, spec, file=file)
-    opts = options or _plan_options(js.options.model_dump(exclude_unset=True), file)
+    opts = options or _plan_options(js.options.model_dump(exclude_unset=True), file)  # type: ignore[attr-defined]
     opt_items = tuple(sorted(dataclasses.asdict(opts).items()))
     ref, h = cell_ref(js.cell, base_dir, file)
     out: list[Job] = []
@@ -498,11 +498,9 @@ def _strip(d: dict[str, Any]) -> dict[str, Any]:
 def _write_plan(directory: Path, res: Any, key: str, desc: dict[str, Any]) -> dict[str, Any]:
     """trajectory.csv then plan.json (with the batch key), so plan.json means complete."""
     directory.mkdir(parents=True, exist_ok=True)
-    try:
-        from cloudtraj.report.export import to_csv
-    except ImportError:  # the exporter is optional here: plan.json alone still records it
-        to_csv = None
-    if to_csv is not None and res.trajectory is not None:
+    from cloudtraj.report.export import to_csv
+
+    if res.trajectory is not None:
         t, s = res.sampled()
         to_csv(directory / "trajectory.csv", t, s.q, s.qd, s.qdd, s.qddd)
     d = res.to_dict()
@@ -582,6 +580,7 @@ def _assemble(job: Job, outcomes: list[LegOutcome], out: Path | None) -> JobResu
                     + "\n",
                 )
             return JobResult(job, "failed", o.reason, None, None, wall)
+        d: dict[str, Any] | None
         if jdir is not None:
             d = _write_plan(jdir, o.plan, job.key, job.describe())
         else:
@@ -797,14 +796,12 @@ def plan_many(
             opt_items = (
                 tuple(sorted(dataclasses.asdict(options).items())) if options is not None else None
             )
-            job_list = [
-                dataclasses.replace(
-                    j,
-                    **({} if ref is None else {"cell": ref, "cell_hash": h}),
-                    **({} if opt_items is None else {"options": opt_items}),
-                )
-                for j in job_list
-            ]
+            changes: dict[str, Any] = {}
+            if ref is not None:
+                changes.update(cell=ref, cell_hash=h)
+            if opt_items is not None:
+                changes["options"] = opt_items
+            job_list = [dataclasses.replace(j, **changes) for j in job_list]
     if wc is not None:
         # the in-process cache serves the serial run without reloading the given cell
         _CELLS.setdefault(h or f"obj-{id(wc)}", wc)

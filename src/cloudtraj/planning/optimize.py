@@ -111,8 +111,8 @@ def genetic_search(
     pop = algo.pop if algo.pop is not None else algo.opt
     opt = algo.opt
     if pareto:
-        feas = np.asarray(opt.get("feas")).reshape(-1)
-        front = opt.get("X")[feas] if np.any(feas) else opt.get("X")
+        mask = np.asarray(opt.get("feas")).reshape(-1)
+        front = opt.get("X")[mask] if np.any(mask) else opt.get("X")
         r = problem.evaluate(pop.get("X"))
         best = pop.get("X")[better(r["F"], r["G"])]
         return Search(best, front, gen, interrupted)

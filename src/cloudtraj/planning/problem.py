@@ -75,7 +75,7 @@ class Decoded:
     xyz: Array
     w: Array
     q_via: Array
-    reach_ok: Array
+    reach_ok: NDArray[np.bool_]
     traj: PiecewisePolynomial
 
 

@@ -115,23 +115,25 @@ def verify(
             ("acceleration", pk.qdd / lim.acceleration, lim.acceleration),
         ):
             if r.max() > 1 + tol and not any(v.constraint == name for v in viols):
-                j = int(np.argmax(r))
+                jj = int(np.argmax(r))
                 viols.append(
-                    Violation(name, float("nan"), f"joint {j + 1}", float(r[j] * L[j]), float(L[j]))
+                    Violation(
+                        name, float("nan"), f"joint {jj + 1}", float(r[jj] * L[jj]), float(L[jj])
+                    )
                 )
     tau = robot.inverse_dynamics(q, qd, qdd)
     t_ratio = worst("torque", tau, lim.torque)
     rep = cell.check(q, precise=True)
     free = not bool(rep.collision.any())
     if not free:
-        k = int(np.argmax(rep.collision))
-        a, b = rep.pairs[k] or ("?", "?")
+        kc = int(np.argmax(rep.collision))
+        a, b = rep.pairs[kc] or ("?", "?")
         viols.append(
             Violation(
                 "collision",
-                float(t[k]),
+                float(t[kc]),
                 f"{a} vs {b}",
-                float(rep.clearance_m[k]),
+                float(rep.clearance_m[kc]),
                 float(cell.margin),
             )
         )

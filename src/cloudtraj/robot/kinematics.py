@@ -177,7 +177,7 @@ class OPWParameters:
     signs: tuple[float, ...] = (1.0,) * 6
 
 
-def opw_ik(par: OPWParameters, T: Array) -> tuple[Array, Array]:
+def opw_ik(par: OPWParameters, T: Array) -> tuple[Array, NDArray[np.bool_]]:
     """All 8 OPW solutions for flange poses, batched.
 
     Parameters
@@ -207,7 +207,7 @@ def opw_ik(par: OPWParameters, T: Array) -> tuple[Array, Array]:
     s2 = np.sqrt(s2_2)
     tol = 1e-9
 
-    def _acos(x: Array) -> tuple[Array, Array]:
+    def _acos(x: Array) -> tuple[Array, NDArray[np.bool_]]:
         ok = np.abs(x) <= 1.0 + tol
         return np.arccos(np.clip(x, -1.0, 1.0)), ok
 
@@ -267,7 +267,9 @@ def wrap_pi(x: Array) -> Array:
     return (x + np.pi) % (2 * np.pi) - np.pi
 
 
-def expand_turns(q: Array, ok: Array, lower: Array, upper: Array) -> tuple[Array, Array]:
+def expand_turns(
+    q: Array, ok: NDArray[np.bool_], lower: Array, upper: Array
+) -> tuple[Array, NDArray[np.bool_]]:
     """Every 2*pi copy of each solution's joints that fits the position bounds.
 
     Parameters

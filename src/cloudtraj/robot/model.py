@@ -129,7 +129,7 @@ class IKSolutions(NamedTuple):
     """
 
     q: Array
-    valid: Array
+    valid: NDArray[np.bool_]
 
 
 _AXES = {
@@ -744,7 +744,10 @@ class Robot:
         flat = [np.ascontiguousarray(x.reshape(-1, n)) for x in (qa, qda, qdda)]
         tau = np.empty_like(flat[0])
         A, B, C, t = self._rnea_terms
-        _kernels.rnea(A, B, C, t, self.axes, mass, com, inertia, _dyn.GRAVITY, *flat, tau)
+        q_f, qd_f, qdd_f = flat
+        _kernels.rnea(
+            A, B, C, t, self.axes, mass, com, inertia, _dyn.GRAVITY, q_f, qd_f, qdd_f, tau
+        )
         return tau.reshape(shape) - self.balancer_torque(qa)
 
     @cached_property

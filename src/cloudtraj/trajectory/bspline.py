@@ -69,7 +69,7 @@ def basis_derivatives(
     L = knots.shape[-1]
     levels = [(np.arange(L - 1) == span[..., None]).astype(np.float64)]
     # inv[q] = (1/(u[j+q] - u[j]))_j, j = 0..L-1-q, shape (..., 1, L-q).
-    inv = [None] + [_inv(u[..., q:] - u[..., : L - q]) for q in range(1, p + 1)]
+    inv = [np.empty(0)] + [_inv(u[..., q:] - u[..., : L - q]) for q in range(1, p + 1)]
     for q in range(1, p + 1):
         prev = levels[-1]
         nq = L - 1 - q
