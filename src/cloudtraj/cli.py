@@ -148,6 +148,10 @@ def plan_cmd(
     generations: Annotated[int, typer.Option(help="GA generations.")] = 40,
     dt: Annotated[float, typer.Option(help="Constraint sample step in the search, s.")] = 0.025,
     figures: Annotated[bool, typer.Option(help="Write figures and the viewer.")] = True,
+    orientation: Annotated[
+        str, typer.Option(help="Via-point orientation: slerp (tool turns evenly) or joint.")
+    ] = "slerp",
+    lead: Annotated[str, typer.Option(help="Lead point: wrist, flange or tcp.")] = "wrist",
 ) -> None:
     """Plan one transfer; write plan.json, trajectory.csv, figures and viewer.html.
 
@@ -159,7 +163,9 @@ def plan_cmd(
         from cloudtraj.planning.api import PlanOptions, plan
 
         c = _cell(cell)
-        opts = PlanOptions(pop_size=pop_size, generations=generations, dt=dt)
+        opts = PlanOptions(
+            pop_size=pop_size, generations=generations, dt=dt, orientation=orientation, lead=lead
+        )
         with _progress_bar(console) as bar:
             task = bar.add_task(f"{from_} -> {to} {profile}", total=generations, info="")
 

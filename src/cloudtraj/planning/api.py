@@ -38,6 +38,10 @@ class PlanOptions:
     verify_dt : the dense verification step, 1 ms.
     output_dt : the step of the written trajectory.csv.
     precise : use the precise collision phase in the search (False: eq. 6.6 boxes alone).
+    orientation : the flange orientation at the via-points: "slerp" (default) interpolates
+        it from the start's to the goal's along the geodesic, so the tool turns evenly;
+        "joint" (lead "wrist" only) solves joints 1-3 for the wrist centre and moves the
+        wrist joints 4-6 along the straight joint-space line, which leaves the wrist calmer.
     collision : impose the collision constraint in the search (False gives the chapter's
         "original trajectory", planned blind to the machines; the verification still checks).
     """
@@ -54,6 +58,7 @@ class PlanOptions:
     output_dt: float = 0.01
     precise: bool = True
     collision: bool = True
+    orientation: str = "slerp"
 
     def __post_init__(self) -> None:
         for name in ("pop_size", "generations"):
@@ -62,6 +67,8 @@ class PlanOptions:
         for name in ("dt", "verify_dt", "output_dt", "w_min", "via_margin"):
             if not getattr(self, name) > 0:
                 raise InputError("must be > 0", field=name, value=getattr(self, name))
+        if self.orientation not in ("slerp", "joint"):
+            raise InputError("must be slerp or joint", field="orientation", value=self.orientation)
         if self.lead not in ("wrist", "flange", "tcp"):
             raise InputError("must be wrist, flange or tcp", field="lead", value=self.lead)
 
@@ -167,7 +174,25 @@ def plan(
         w_bounds=(opts.w_min, w_max),
         precise=opts.precise,
         collision=opts.collision,
+        orientation=opts.orientation,
     )
+    if profile == "bspline":
+        # Warm start: a short search of the single-via sextic gives a smooth, collision-free
+        # path; the B-spline's via-points on it start the GA close to it (a quintic spline
+        # through points of the sextic at the sextic's times nearly reproduces it).
+        sub = PlanProblem(
+            cell, q0, q1, profile="sextic-via", n_via=1, alpha=alpha, dt=opts.dt,
+            lead=opts.lead, via_box=box, w_bounds=(opts.w_min, w_max * (p + 1) / 2),
+            precise=opts.precise, collision=opts.collision, orientation=opts.orientation,
+        )  # fmt: skip
+        pre = genetic_search(
+            sub,
+            pop_size=max(16, opts.pop_size // 2),
+            generations=max(5, opts.generations // 4),
+            seed=seed,
+        )
+        problem.extra_seeds = problem.seed_from_path(sub.decode(pre.x[None]).traj[0])[None]
+        problem.evaluations += sub.evaluations
     search = genetic_search(
         problem,
         pop_size=opts.pop_size,

@@ -10,8 +10,10 @@ Decision vector, per candidate (shape (n_var,)):
 The lead point is the wrist centre by default (the chapter's "last joint"; Tables 6.2 and
 6.3's via-points are all reachable as wrist-centre positions with the tool down, while
 three of the five are out of reach as flange positions). The flange orientation at via-point
-i of p is the spherical interpolation (slerp) of the start and goal orientations at
-``s = i / (p + 1)``, so the tool turns evenly from pick to place.
+i of p is, by default (``orientation="slerp"``), the spherical interpolation of the start and
+goal orientations at ``s = i / (p + 1)``, so the tool turns evenly from pick to place; with
+``orientation="joint"`` joints 1-3 are solved for the wrist centre and the wrist joints 4-6
+sit on the straight joint-space line at ``s``.
 
 Constraints (pymoo's rule: g > 0 is violated), each a normalized violation:
 
@@ -111,6 +113,7 @@ class PlanProblem:
         precise: bool = True,
         collision: bool = True,
         cheap_first: bool = True,
+        orientation: str = "slerp",
     ) -> None:
         if not 0.0 <= alpha <= 1.0:
             raise InputError("alpha must lie in [0, 1]", field="alpha", value=alpha)
@@ -128,6 +131,9 @@ class PlanProblem:
         self.precise = precise
         self.collision = collision
         self.cheap_first = cheap_first
+        if orientation not in ("joint", "slerp"):
+            raise InputError("must be 'joint' or 'slerp'", field="orientation", value=orientation)
+        self.orientation = orientation
         self.n = self.robot.n_joints
         F0 = self.robot.fk(self.q_start)
         F1 = self.robot.fk(self.q_goal)
@@ -142,6 +148,7 @@ class PlanProblem:
         self.n_var = self.xl.size
         self.n_constr = len(CONSTRAINTS)
         self.evaluations = 0
+        self.extra_seeds = np.zeros((0, self.n_var))
         lim = self.robot.limits
         self._span = lim.upper - lim.lower
 
@@ -164,6 +171,12 @@ class PlanProblem:
         for i in range(self.p):
             T = self.cell.flange_from_lead(xyz[:, i], self.R_via[i], self.lead)
             q, ok = self.robot.ik_nearest_batch(T, ref)
+            if self.orientation == "joint" and self.lead == "wrist":
+                # the wrist centre depends on joints 1-3 only: keep them, and let the wrist
+                # joints follow the straight joint-space line from start to goal
+                s_i = (i + 1) / (self.p + 1)
+                q = q.copy()
+                q[:, 3:] = self.q_start[3:] + s_i * (self.q_goal[3:] - self.q_start[3:])
             q_via[:, i] = q
             reach[:, i] = ok
             # keep the branch: the next via-point's reference is this one (or the start)
@@ -256,9 +269,9 @@ class PlanProblem:
         }
 
     def seeds(self) -> Array:
-        """Structured starting candidates (k, n_var): the straight joint-space line, and
-        detours with its via-points lifted by 0.2-0.6 m and pulled 0.3-0.6 m towards the
-        robot's axis, each at the line's timing and at 1.5 times it."""
+        """Structured starting candidates (k, n_var): ``extra_seeds`` first, then the
+        straight joint-space line, and detours with its via-points lifted by 0.2-0.6 m and
+        pulled 0.3-0.6 m towards the robot's axis, each at the line's timing and 1.5 times it."""
         base = self.x0()
         if not self.p:
             return np.stack([base, np.clip(base * 1.5, self.xl, self.xu)])
@@ -279,7 +292,17 @@ class PlanProblem:
             v[:, :2] *= np.maximum(r - pull, 0.3) / np.maximum(r, 1e-9)
             for scale in (1.0, 1.5):
                 out.append(np.concatenate([v.ravel(), w[0] * scale]))
-        return np.clip(np.stack(out), self.xl, self.xu)
+        return np.clip(np.vstack([self.extra_seeds, np.stack(out)]), self.xl, self.xu)
+
+    def seed_from_path(self, traj: PiecewisePolynomial) -> Array:
+        """A candidate (n_var,) whose via-points lie on a given (unbatched) trajectory's lead
+        point path at evenly spaced times, with its duration split evenly."""
+        T = float(traj.duration)
+        t = T * np.arange(1, self.p + 1) / (self.p + 1)
+        q = traj.sample(t).q
+        xyz = self.cell.lead_point(q, self.lead)
+        w = np.full(self.p + 1, T / (self.p + 1))
+        return np.clip(np.concatenate([xyz.ravel(), w]), self.xl, self.xu)
 
     def x0(self) -> Array:
         """A sound initial candidate: via-points on the joint-space line, slow feasible timing."""
