@@ -159,9 +159,9 @@ def scene_clouds(cell: Any, q: np.ndarray) -> list[tuple[str, np.ndarray, str]]:
     """Machines, the robot's base and links and the tool at configuration q, in the cell frame."""
     out = [(m.name, m.cloud.points, "0.55") for m in cell.machines]
     F = cell.robot.link_frames(q, cell.base)
-    for k, cl in enumerate(cell.link_clouds):
-        if cl is not None:
-            out.append((cell.robot.link_names[k], cl.transform(F[k]).points, "tab:orange"))
+    robot = [cl.transform(F[k]).points for k, cl in enumerate(cell.link_clouds) if cl is not None]
+    if robot:
+        out.append(("robot", np.concatenate(robot), "tab:orange"))
     if cell.tool.cloud is not None:
         out.append((cell.tool.name, cell.tool.cloud.transform(F[-1]).points, "tab:purple"))
     return out

@@ -272,6 +272,9 @@ def jerk_profiles(
     _save_png(fig, path)
 
 
+_VIA_MARKERS = ("X", "D", "s", "^", "P", "v")
+
+
 def cloud_map(
     path: PathLike,
     clouds: Sequence[tuple[str, ArrayLike, Color]],
@@ -293,7 +296,8 @@ def cloud_map(
     paths : list of (label, xyz, color)
         ``xyz`` : (K, 3) float, m; drawn as a line with small markers.
     vias : list of (label, xyz), optional
-        ``xyz`` : (p, 3) float, m; drawn as big markers and annotated with ``label``.
+        ``xyz`` : (p, 3) float, m; drawn as big black markers, one shape and one legend
+        entry per set. Clouds are named at their centroid instead of in the legend.
     view : {"top", "iso"}
         ``"top"``: x-y scatter with equal aspect; ``"iso"``: 3-D axes at elevation 25°,
         azimuth -60° with a box aspect equal to the data ranges (equal scale on x, y, z).
@@ -343,26 +347,32 @@ def cloud_map(
                     c=color,
                     marker="o",
                     linewidths=0,
-                    label=name,
                     rasterized=True,
+                )
+                c = pts.mean(axis=0)
+                ax.annotate(
+                    name,
+                    (c[0], c[1]),
+                    ha="center",
+                    va="center",
+                    fontsize="small",
+                    fontweight="bold",
+                    zorder=6,
                 )
         for label, xyz, color in pa:
             ax.plot(xyz[:, 0], xyz[:, 1], color=color, lw=1.6, marker="o", ms=2.5, label=label)
-        for label, xyz, _ in vi:
+        for k, (label, xyz, _) in enumerate(vi):
             ax.scatter(
                 xyz[:, 0],
                 xyz[:, 1],
-                s=90,
-                marker="X",
+                s=80,
+                marker=_VIA_MARKERS[k % len(_VIA_MARKERS)],
                 c="k",
                 edgecolors="w",
                 linewidths=0.8,
                 zorder=5,
+                label=label,
             )
-            for p in xyz:
-                ax.annotate(
-                    label, (p[0], p[1]), xytext=(5, 5), textcoords="offset points", fontsize="small"
-                )
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
@@ -382,9 +392,18 @@ def cloud_map(
                     c=color,
                     marker="o",
                     linewidths=0,
-                    label=name,
                     depthshade=False,
                     rasterized=True,
+                )
+                c = pts.mean(axis=0)
+                ax.text(
+                    c[0],
+                    c[1],
+                    float(pts[:, 2].max()) + 0.05,
+                    name,
+                    fontsize="small",
+                    fontweight="bold",
+                    ha="center",
                 )
         for label, xyz, color in pa:
             ax.plot(
@@ -397,10 +416,11 @@ def cloud_map(
                 ms=2.5,
                 label=label,
             )
-        for label, xyz, _ in vi:
-            ax.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], s=90, marker="X", c="k", depthshade=False)
-            for p in xyz:
-                ax.text(p[0], p[1], p[2], " " + label, fontsize="small")
+        for k, (label, xyz, _) in enumerate(vi):
+            ax.scatter(
+                xyz[:, 0], xyz[:, 1], xyz[:, 2], s=80, c="k", depthshade=False, label=label,
+                marker=_VIA_MARKERS[k % len(_VIA_MARKERS)],
+            )  # fmt: skip
         span = np.maximum(hi - lo, 1e-3 * max(float(np.max(hi - lo)), 1e-3))
         pad = 0.02 * span
         ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
