@@ -160,3 +160,32 @@ def test_ctrl_c_returns_the_best_so_far(cell):
     assert calls == [1, 2, 3]
     assert res.status.value == "interrupted" and not res.feasible
     assert res.generations == 3 and res.trajectory is not None
+
+
+def test_evaluation_does_not_depend_on_the_batch(cell):
+    """A candidate's constraints are the same alone or among others (regression: the sample
+    grid once followed the longest candidate of the batch)."""
+    from cloudtraj.planning.problem import PlanProblem
+
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
+    P = PlanProblem(
+        cell,
+        q0,
+        q1,
+        profile="bspline",
+        n_via=4,
+        alpha=0.5,
+        dt=0.025,
+        lead="wrist",
+        via_box=box,
+        w_bounds=(0.1, 2.0),
+    )
+    rng = np.random.default_rng(4)
+    X = rng.uniform(P.xl, P.xu, (30, P.n_var))
+    X[:8] = P.seeds()[:8]
+    together = P.evaluate(X)
+    for i in range(len(X)):
+        alone = P.evaluate(X[i : i + 1])
+        np.testing.assert_array_equal(alone["G"][0], together["G"][i])
+        assert alone["F"][0] == together["F"][i]

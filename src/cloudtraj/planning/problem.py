@@ -222,14 +222,23 @@ class PlanProblem:
         pk = d.traj.peaks()
         G[:, 2] = np.max(pk.qd / lim.velocity, axis=-1) - 1.0
         G[:, 3] = np.max(pk.qdd / lim.acceleration, axis=-1) - 1.0
-        t = d.traj.t_grid(self.dt)  # (pop, K)
+        # Each candidate is sampled on its own grid of step <= dt (K_i samples, so that its
+        # constraints do not depend on the other candidates of the batch), padded to the
+        # batch's longest grid by repeating its last sample; padding is never checked.
+        T = d.traj.duration
+        Ki = np.ceil(T / self.dt).astype(np.int64) + 1
+        Kmax = int(Ki.max())
+        k = np.arange(Kmax)
+        valid = k[None, :] < Ki[:, None]  # (pop, Kmax)
+        t = np.minimum(k[None, :], Ki[:, None] - 1) * (T / (Ki - 1))[:, None]
         s = d.traj.sample(t)
         over = np.maximum(s.q - lim.upper, lim.lower - s.q) / self._span
         G[:, 1] = over.max(axis=(1, 2))
-        K = t.shape[1]
-        flat = lambda a: a.reshape(pop * K, self.n)  # noqa: E731
-        tau = self.robot.inverse_dynamics(flat(s.q), flat(s.qd), flat(s.qdd))
-        G[:, 4] = (np.abs(tau) / lim.torque).max(axis=1).reshape(pop, K).max(axis=1) - 1.0
+        rows, cols = np.nonzero(valid)
+        tau = self.robot.inverse_dynamics(s.q[rows, cols], s.qd[rows, cols], s.qdd[rows, cols])
+        ratio = np.zeros((pop, Kmax))
+        ratio[rows, cols] = (np.abs(tau) / lim.torque).max(axis=1)
+        G[:, 4] = ratio.max(axis=1) - 1.0
         if not self.collision:
             G[:, 5] = -1.0
             F = self.objective(time, jerk)
@@ -242,23 +251,31 @@ class PlanProblem:
             todo = (G[:, 0] <= 0) & (G[:, 2] <= 0) & (G[:, 3] <= 0)
         clear = np.full(pop, np.nan)
         G[:, 5] = 1.0
-        if todo.any():
-            idx = np.flatnonzero(todo)
-            qs = s.q[idx].reshape(-1, self.n)
-            rep = self.cell.check(qs, precise=self.precise, exact=False, names=False)
-            c = rep.clearance_m.reshape(len(idx), K)
-            hit = rep.collision.reshape(len(idx), K)
+        sel = valid & todo[:, None]
+        if sel.any():
+            r_i, c_i = np.nonzero(sel)
+            frames = self.robot.link_frames(s.q[r_i, c_i], self.cell.base)
+            rep = self.cell.check_frames(frames, precise=self.precise, exact=False)
+            cl = np.full((pop, Kmax), np.inf)
+            hit = np.zeros((pop, Kmax), dtype=bool)
+            cl[r_i, c_i] = rep.clearance_m
+            hit[r_i, c_i] = rep.collision
             # Between two samples a body point moves at most about the TCP's displacement (the
             # tool is the farthest body from the base); half of it is added to the margin so
             # that a contact between samples is not missed. The dense 1 ms check decides.
-            tcp = self.cell.tcp_positions(s.q[idx])  # (m, K, 3)
-            sweep = 0.5 * np.linalg.norm(np.diff(tcp, axis=1), axis=-1).max(axis=1)
-            need = self.cell.margin + sweep
-            cmin = c.min(axis=1)
+            tcp = np.zeros((pop, Kmax, 3))
+            tcp[r_i, c_i] = (frames[:, -1] @ self.cell.tool.tcp)[:, :3, 3]
+            tcp[~sel] = np.nan
+            step = np.linalg.norm(np.diff(tcp, axis=1), axis=-1)
+            sweep = 0.5 * np.nanmax(np.where(np.isnan(step), -np.inf, step), axis=1)
+            need = self.cell.margin + np.maximum(sweep, 0.0)
+            idx = np.flatnonzero(todo)
+            cmin = cl[idx].min(axis=1)
             clear[idx] = cmin
             # violation: the fraction of samples in contact, plus the missing clearance
-            G[idx, 5] = hit.mean(axis=1) + (need - cmin) / 0.05
-            G[idx, 5] = np.where(hit.any(axis=1), np.maximum(G[idx, 5], 1e-3), G[idx, 5])
+            frac = hit[idx].sum(axis=1) / Ki[idx]
+            G[idx, 5] = frac + (need[idx] - cmin) / 0.05
+            G[idx, 5] = np.where(frac > 0, np.maximum(G[idx, 5], 1e-3), G[idx, 5])
         F = self.objective(time, jerk)
         return {
             "F": F,

@@ -415,6 +415,12 @@ class Workcell:
                 pairs[i] = rep.pair_names(int(i))
         return CellCheck(rep.collision, rep.clearance_m, rep.aabb_collision, pairs)
 
+    def check_frames(self, frames: Array, precise: bool = True, exact: bool = True) -> Any:
+        """Like :meth:`check` on precomputed ``robot.link_frames(q, base)`` (N, n + 2, 4, 4);
+        returns the geometry layer's CollisionReport (no pair names)."""
+        model = self.collision_model
+        return model.check(frames[:, self._body_frames], precise=precise, exact=exact)
+
     def __repr__(self) -> str:
         return (
             f"Workcell({self.name!r}: {self.robot.name}, {len(self.machines)} machines, "
