@@ -423,3 +423,24 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
     band = dmin < cell.margin + cell.collision_model.tolerance
     np.testing.assert_allclose(rep.clearance_m[band], dmin[band], atol=1e-9)
     np.testing.assert_array_equal(cell.check(Q, precise=False).collision, aabb)
+
+
+def test_at_least_queries_agree_with_exact_clearance():
+    """check(at_least=d) keeps the verdict, is exact below d and bounded above it."""
+    from cloudtraj.trajectory.profiles import Quintic
+
+    cell = Workcell.demo()
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    q = Quintic(q0, q1, 3.0).sample(np.linspace(0, 3.0, 301)).q
+    rng = np.random.default_rng(8)
+    q = np.vstack([q, q[::3] + rng.normal(0, 0.05, q[::3].shape)])
+    frames = cell.robot.link_frames(q, cell.base)
+    exact = cell.check_frames(frames)
+    for d in (cell.margin, 0.04, 0.08):
+        fast = cell.check_frames(frames, at_least=np.full(len(q), d))
+        np.testing.assert_array_equal(fast.collision, exact.collision)
+        below = exact.clearance_m < d
+        np.testing.assert_array_equal(fast.clearance_m[below], exact.clearance_m[below])
+        assert np.all(fast.clearance_m[~below] >= d)
+    with pytest.raises(ValueError, match="at_least must be >= the margin"):
+        cell.check_frames(frames, at_least=np.zeros(len(q)))

@@ -353,7 +353,13 @@ class CollisionModel:
             out.append((self.body_names[a], other))
         return out
 
-    def check(self, poses: ArrayLike, precise: bool = True, exact: bool = True) -> CollisionReport:
+    def check(
+        self,
+        poses: ArrayLike,
+        precise: bool = True,
+        exact: bool = True,
+        at_least: ArrayLike | None = None,
+    ) -> CollisionReport:
         """Check N configurations.
 
         Parameters
@@ -369,6 +375,11 @@ class CollisionModel:
             ``clearance_m`` is only an upper bound (< margin) and ``pair`` the first pair
             found. Non-colliding configurations are unaffected. For searches, where a
             colliding candidate needs a verdict, not its exact depth.
+        at_least : (N,) float, m, optional
+            Per configuration, a distance (>= margin) above which the exact clearance is not
+            needed: clusters and points provably farther are skipped. ``clearance_m`` stays
+            exact (as documented) where it is below ``at_least``; elsewhere it is an upper
+            bound that is >= ``at_least``. ``collision`` is unchanged.
 
         Returns
         -------
@@ -393,6 +404,12 @@ class CollisionModel:
                 field=f"poses[{i}][{b}]",
             )
         n = T.shape[0]
+        if at_least is None:
+            query = np.full(n, np.inf)
+        else:
+            query = np.ascontiguousarray(np.broadcast_to(np.asarray(at_least, float), (n,)))
+            if np.any(~(query >= self.margin)):
+                raise InputError("at_least must be >= the margin everywhere", field="at_least")
         coll = np.zeros(n, dtype=np.bool_)
         aabb = np.zeros(n, dtype=np.bool_)
         clear = np.full(n, np.inf)
@@ -417,14 +434,21 @@ class CollisionModel:
                 with ThreadPoolExecutor(threads) as pool:
                     futs = [
                         pool.submit(
-                            _kernel, T[a:b], *args, coll[a:b], aabb[a:b], clear[a:b], pair[a:b]
-                        )
+                            _kernel,
+                            T[a:b],
+                            query[a:b],
+                            *args,
+                            coll[a:b],
+                            aabb[a:b],
+                            clear[a:b],
+                            pair[a:b],
+                        )  # fmt: skip
                         for a, b in zip(cuts[:-1], cuts[1:], strict=True)
                     ]
                     for f in futs:
                         f.result()
             else:
-                _kernel(T, *args, coll, aabb, clear, pair)
+                _kernel(T, query, *args, coll, aabb, clear, pair)
         for arr in (coll, aabb, clear, pair):
             arr.setflags(write=False)
         return CollisionReport(
@@ -583,7 +607,7 @@ def _nearest_within(
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(
-    T, precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
+    T, query, precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
     t_origin, t_dims, t_box, t_goff, grid, t_soff, start, t_poff, tpts,
     spts, cl_c, cl_r, cl_rep, cl_lo, cl_hi, cl_off,
     out_coll, out_aabb, out_clear, out_pair,
@@ -657,6 +681,7 @@ def _kernel(
                 thr = c
             else:
                 thr = max(band, min(c, maxd) - tol)
+            thr = min(thr, query[i])
             if pdist[p] - 1e-9 >= thr:
                 break
             s = pairs[p, 0]
@@ -705,6 +730,7 @@ def _kernel(
                     thr = c
                 else:
                     thr = max(band, min(c, maxd) - tol)
+                thr = min(thr, query[i])
                 if lbk[k - k0] >= thr:
                     continue
                 for j in range(cl_lo[k], cl_hi[k]):
@@ -716,7 +742,7 @@ def _kernel(
                     if ub < c:
                         c = ub
                         cp = p
-                    rad = min(band, c)
+                    rad = min(band, c, query[i])
                     if lb < rad:
                         d = _nearest_within(
                             x, y, z, rad, t, t_origin, t_dims, h, t_soff, start, t_poff, tpts

@@ -255,20 +255,23 @@ class PlanProblem:
         if sel.any():
             r_i, c_i = np.nonzero(sel)
             frames = self.robot.link_frames(s.q[r_i, c_i], self.cell.base)
-            rep = self.cell.check_frames(frames, precise=self.precise, exact=False)
+            # Between two samples a body point moves at most about the TCP's displacement (the
+            # tool is the farthest body from the base); half of it is added to the margin so
+            # that a contact between samples is not missed. The dense 1 ms check decides.
+            tcp = np.full((pop, Kmax, 3), np.nan)
+            tcp[r_i, c_i] = (frames[:, -1] @ self.cell.tool.tcp)[:, :3, 3]
+            step = np.linalg.norm(np.diff(tcp, axis=1), axis=-1)
+            sweep = np.max(np.where(np.isnan(step), 0.0, step), axis=1) * 0.5
+            need = self.cell.margin + sweep
+            # Feasibility needs every sample at least `need` away; above that the exact
+            # clearance does not change the ranking (feasible candidates compete on F alone).
+            rep = self.cell.check_frames(
+                frames, precise=self.precise, exact=False, at_least=need[r_i]
+            )
             cl = np.full((pop, Kmax), np.inf)
             hit = np.zeros((pop, Kmax), dtype=bool)
             cl[r_i, c_i] = rep.clearance_m
             hit[r_i, c_i] = rep.collision
-            # Between two samples a body point moves at most about the TCP's displacement (the
-            # tool is the farthest body from the base); half of it is added to the margin so
-            # that a contact between samples is not missed. The dense 1 ms check decides.
-            tcp = np.zeros((pop, Kmax, 3))
-            tcp[r_i, c_i] = (frames[:, -1] @ self.cell.tool.tcp)[:, :3, 3]
-            tcp[~sel] = np.nan
-            step = np.linalg.norm(np.diff(tcp, axis=1), axis=-1)
-            sweep = 0.5 * np.nanmax(np.where(np.isnan(step), -np.inf, step), axis=1)
-            need = self.cell.margin + np.maximum(sweep, 0.0)
             idx = np.flatnonzero(todo)
             cmin = cl[idx].min(axis=1)
             clear[idx] = cmin

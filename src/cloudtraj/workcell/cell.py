@@ -415,11 +415,16 @@ class Workcell:
                 pairs[i] = rep.pair_names(int(i))
         return CellCheck(rep.collision, rep.clearance_m, rep.aabb_collision, pairs)
 
-    def check_frames(self, frames: Array, precise: bool = True, exact: bool = True) -> Any:
+    def check_frames(
+        self, frames: Array, precise: bool = True, exact: bool = True, at_least: Any = None
+    ) -> Any:
         """Like :meth:`check` on precomputed ``robot.link_frames(q, base)`` (N, n + 2, 4, 4);
-        returns the geometry layer's CollisionReport (no pair names)."""
+        returns the geometry layer's CollisionReport (no pair names). ``at_least``: see
+        :meth:`cloudtraj.geometry.collision.CollisionModel.check`."""
         model = self.collision_model
-        return model.check(frames[:, self._body_frames], precise=precise, exact=exact)
+        return model.check(
+            frames[:, self._body_frames], precise=precise, exact=exact, at_least=at_least
+        )
 
     def __repr__(self) -> str:
         return (
