@@ -82,7 +82,10 @@ class Decoded:
 
 
 class PlanProblem:
+    COARSE = 4
     """Decode and evaluate candidate trajectories for one transfer.
+
+    ``COARSE``: the stride of the coarse collision pass (see :meth:`evaluate`).
 
     Parameters
     ----------
@@ -265,13 +268,41 @@ class PlanProblem:
             need = self.cell.margin + sweep
             # Feasibility needs every sample at least `need` away; above that the exact
             # clearance does not change the ranking (feasible candidates compete on F alone).
-            rep = self.cell.check_frames(
-                frames, precise=self.precise, exact=False, at_least=need[r_i]
-            )
+            # Coarse to fine: every COARSE-th sample is checked first; a fine sample whose
+            # TCP path distance D to its coarse neighbour leaves that neighbour's clearance
+            # c - D >= need is certified without a check (the TCP displacement bounds the
+            # bodies' as above); only the others are checked.
+            m = self.COARSE
+            cum = np.zeros((pop, Kmax))
+            cum[:, 1:] = np.cumsum(np.where(np.isnan(step), 0.0, step), axis=1)
+            j = np.minimum(np.round(k / m).astype(np.int64) * m, Kmax - 1)  # coarse neighbour
+            j = np.minimum(j[None, :], Ki[:, None] - 1)  # (pop, Kmax)
+            D = np.abs(cum - np.take_along_axis(cum, j, axis=1))
+            coarse = sel & (((k % m) == 0)[None, :] | (k[None, :] == Ki[:, None] - 1))
+            Dmax = np.zeros((pop, Kmax))
+            np.maximum.at(Dmax, (np.nonzero(sel)[0], j[sel]), D[sel])
+            pos = np.full((pop, Kmax), -1, dtype=np.int64)
+            pos[r_i, c_i] = np.arange(len(r_i))
             cl = np.full((pop, Kmax), np.inf)
             hit = np.zeros((pop, Kmax), dtype=bool)
-            cl[r_i, c_i] = rep.clearance_m
-            hit[r_i, c_i] = rep.collision
+            rc, cc = np.nonzero(coarse)
+            fr = frames[pos[rc, cc]]
+            rep = self.cell.check_frames(
+                fr, precise=self.precise, exact=False, at_least=need[rc] + Dmax[rc, cc]
+            )
+            cl[rc, cc] = rep.clearance_m
+            hit[rc, cc] = rep.collision
+            bound = np.take_along_axis(cl, j, axis=1) - D
+            rest = sel & ~coarse & ~(bound >= need[:, None])
+            rf, cf = np.nonzero(rest)
+            if len(rf):
+                rep = self.cell.check_frames(
+                    frames[pos[rf, cf]], precise=self.precise, exact=False, at_least=need[rf]
+                )
+                cl[rf, cf] = rep.clearance_m
+                hit[rf, cf] = rep.collision
+            certified = sel & ~coarse & ~rest
+            cl[certified] = bound[certified]
             idx = np.flatnonzero(todo)
             cmin = cl[idx].min(axis=1)
             clear[idx] = cmin

@@ -113,6 +113,7 @@ class Workcell:
         spacing: float,
         margin: float,
         source: str = "",
+        resolution: float | None = None,
     ) -> None:
         self.name = name
         self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia)
@@ -122,6 +123,7 @@ class Workcell:
         self.stations = stations
         self.spacing = float(spacing)
         self.margin = float(margin)
+        self.resolution = float(resolution) if resolution else self.spacing
         self.source = source
 
     # ------------------------------------------------------------------ loading
@@ -196,6 +198,7 @@ class Workcell:
             spacing=sp,
             margin=spec.collision.margin,
             source=file,
+            resolution=spec.collision.resolution,
         )
         if validate:
             cell.validate(file)
@@ -375,7 +378,7 @@ class Workcell:
             self_pairs=self_pairs,
             obstacle_pairs=pairs,
             margin=self.margin,
-            resolution=self.spacing,
+            resolution=self.resolution,
         )
 
     def body_poses(self, q: Any) -> Array:

@@ -104,8 +104,13 @@ class StationSpec(_Strict):
 
 
 class CollisionSpec(_Strict):
+    """``spacing``: of every sampled cloud, m. ``margin``: closer is a collision, m.
+    ``resolution``: the distance-grid cell of the precise phase, m (default: the spacing);
+    finer gives tighter bounds (faster queries near contact) at more memory and build time."""
+
     spacing: float = Field(default=0.03, gt=0, le=0.5)
     margin: float = Field(default=0.02, ge=0, le=1.0)
+    resolution: float | None = Field(default=None, gt=0, le=0.5)
 
 
 class CellSpec(_Strict):
