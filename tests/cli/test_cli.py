@@ -241,3 +241,24 @@ def test_retime_command(tmp_path):
     assert np.all(np.abs(qd) <= np.array([1.9, 1.5, 1.5, 3.3, 2.4, 4]) * (1 + 1e-6))
     np.testing.assert_allclose(rows[0, 1:7], 0, atol=1e-12)
     np.testing.assert_allclose(rows[-1, 1:7], [1.0, 0.1, 0.2, 0.5, 0.3, 1.0], atol=1e-9)
+
+
+def test_batch_command(tmp_path):
+    jobs = tmp_path / "jobs.yaml"
+    jobs.write_text(
+        "cell: demo\n"
+        "options: {pop_size: 12, generations: 3, refine_iterations: 0}\n"
+        "jobs:\n"
+        "  - {from: M1, to: M2, profile: [sextic-via, quintic-via], alpha: 0.5, seed: 1}\n"
+        "  - {from: M1, to: M9, profile: sextic-via}\n"
+    )
+    out = tmp_path / "out"
+    r = run("batch", str(jobs), "--out", str(out), "--workers", "0")
+    assert r.exit_code == 0, r.output
+    assert "3 jobs, 1 failed" in r.output
+    summary = (out / "summary.csv").read_text()
+    assert summary.count("\n") >= 4 and "M9" in summary
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("cell: demo\njobs:\n  - {from: M1, to: M2, alpha: fast}\n")
+    r = run("batch", str(bad), "--out", str(out), "--workers", "0")
+    assert r.exit_code == 2 and "jobs[0].alpha" in r.output and str(bad) in r.output
