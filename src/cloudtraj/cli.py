@@ -145,7 +145,7 @@ def plan_cmd(
         bool, typer.Option(help="NSGA-II time-jerk front instead of one alpha.")
     ] = False,
     pop_size: Annotated[int, typer.Option(help="GA population.")] = 48,
-    generations: Annotated[int, typer.Option(help="GA generations.")] = 40,
+    generations: Annotated[int, typer.Option(help="GA generations.")] = 150,
     dt: Annotated[float, typer.Option(help="Constraint sample step in the search, s.")] = 0.025,
     figures: Annotated[bool, typer.Option(help="Write figures and the viewer.")] = True,
     orientation: Annotated[

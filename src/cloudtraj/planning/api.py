@@ -47,7 +47,7 @@ class PlanOptions:
     """
 
     pop_size: int = 48
-    generations: int = 40
+    generations: int = 150
     dt: float = 0.025
     lead: str = "wrist"
     via_margin: float = 0.6

@@ -256,7 +256,7 @@ def run_case_study(
     opts = (
         PlanOptions(pop_size=24, generations=12, refine_iterations=10)
         if quick
-        else PlanOptions(pop_size=64, generations=60, refine_iterations=40)
+        else PlanOptions(pop_size=64, generations=150, refine_iterations=40)
     )
     say = progress or (lambda msg: None)
     out.mkdir(parents=True, exist_ok=True)
