@@ -9,7 +9,13 @@ from collections.abc import Callable
 
 def one_core() -> None:
     """Pin BLAS and numba to one thread (call before importing numpy-heavy modules)."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    for var in (
+        "OMP_NUM_THREADS",
+        "OPENBLAS_NUM_THREADS",
+        "MKL_NUM_THREADS",
+        "NUMBA_NUM_THREADS",
+        "CLOUDTRAJ_THREADS",
+    ):
         os.environ.setdefault(var, "1")
 
 

@@ -30,7 +30,7 @@ def main() -> None:
     opts = (
         {"pop_size": 16, "generations": 4, "refine_iterations": 0}
         if a.quick
-        else {"pop_size": 24, "generations": 10, "refine_iterations": 3}
+        else {"pop_size": 32, "generations": 40, "refine_iterations": 10}
     )
     spec = {
         "cell": "demo",

@@ -398,8 +398,17 @@ def cell_loads() -> dict[str, int]:
 
 
 def warm(ref: str, h: str) -> bool:
-    """Load a cell into this process's cache (run on every worker before the tasks)."""
-    _load_cell(ref, h)
+    """Load a cell into this process's cache and load the compiled kernels (run on every
+    worker before the tasks, so that no task pays for them)."""
+    cell = _load_cell(ref, h)
+    with contextlib.suppress(Exception):
+        import numpy as np
+
+        q = cell.station_q(next(iter(cell.stations)))[None]
+        frames = cell.robot.link_frames(q, cell.base)
+        cell.check_frames(frames)
+        cell.check_frames(frames, exact=False, at_least=np.array([cell.margin]))
+        cell.robot.inverse_dynamics(q, 0 * q, 0 * q)
     return True
 
 
@@ -411,10 +420,31 @@ class LegOutcome:
     wall_time_s: float
 
 
+def _one_thread_per_task() -> None:
+    """On a Dask worker, each task keeps to one core: the worker processes already use them
+    all, so the collision kernel's own threads would only oversubscribe."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return
+    os.environ.setdefault("CLOUDTRAJ_THREADS", "1")
+
+
+def _expected_cost(leg: Leg) -> int:
+    """A rough relative cost of planning a leg: candidates x (1 + decision variables)."""
+    o = leg.plan_options()
+    p = 0 if leg.profile == "quintic" else (leg.n_via if leg.profile == "bspline" else 1)
+    return int(o.pop_size * o.generations * (2 + 4 * p) * (3 if leg.pareto else 1))
+
+
 def run_leg(leg: Leg) -> LegOutcome:
     """Plan one transfer (the task function); failures are returned, not raised."""
     global PLANS_RUN
     from cloudtraj.planning.api import plan
+
+    _one_thread_per_task()
 
     t0 = time.perf_counter()
     try:
@@ -863,12 +893,16 @@ def plan_many(
             with contextlib.suppress(Exception):
                 client.run(warm, *c)
         run_id = uuid.uuid4().hex[:8]
+        # Longest first: a task's priority is its expected cost (candidates times decision
+        # variables), so that a long B-spline job does not start last and leave one worker
+        # idle at the end.
         futures = {
             client.submit(
-                run_leg, leg, key=f"cloudtraj-leg-{k[:16]}-{run_id}", pure=False, retries=2
+                run_leg, leg, key=f"cloudtraj-leg-{k[:16]}-{run_id}", pure=False, retries=2,
+                priority=_expected_cost(leg),
             ): k
             for k, leg in unique.items()
-        }
+        }  # fmt: skip
         for fut in as_completed(futures):
             k = futures[fut]
             try:
