@@ -152,7 +152,7 @@ def comparisons(study: CaseStudy, alpha: float = 0.5) -> list[tuple[str, str]]:
                 f"{LABEL[prof]}: {r.execution_time_s:.3f} s, jerk {r.jerk_integral:.4g}",
             )
         )
-    return [(k, v) for k, v in out]
+    return out
 
 
 def scene_clouds(cell: Any, q: np.ndarray) -> list[tuple[str, np.ndarray, str]]:

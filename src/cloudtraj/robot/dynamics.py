@@ -8,15 +8,12 @@ tests, and the per-configuration loop it is benchmarked against.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj.robot.kinematics import forward_chain
-
-if TYPE_CHECKING:  # pragma: no cover
-    pass
 
 Array = NDArray[np.float64]
 

@@ -315,7 +315,7 @@ class Workcell:
         from cloudtraj.geometry.pointcloud import PointCloud
 
         out = []
-        for k, shapes in enumerate(self.robot.shapes):
+        for shapes in self.robot.shapes:
             parts = []
             for sh in shapes:
                 if sh.kind == "box":
@@ -331,8 +331,15 @@ class Workcell:
                     mesh.apply_scale(sh.scale)
                     parts.append(PointCloud.from_mesh(mesh, self.spacing).transform(sh.pose))
             out.append(PointCloud.concatenate(parts) if parts else None)
-            del k
         return out
+
+    @cached_property
+    def _body_frames(self) -> list[int]:
+        """Index into ``robot.link_frames`` of each collision body: the links with
+        geometry (1..n), then the flange for the tool."""
+        n = self.robot.n_joints
+        idx = [k for k in range(1, n + 1) if self.link_clouds[k] is not None]
+        return idx + ([n + 1] if self.tool.cloud is not None else [])
 
     @cached_property
     def collision_model(self) -> Any:
@@ -346,16 +353,12 @@ class Workcell:
 
         n = self.robot.n_joints
         clouds = self.link_clouds
-        bodies, self._body_frames = [], []
-        for k in range(1, n + 1):
-            if clouds[k] is not None:
-                bodies.append((self.robot.link_names[k], clouds[k]))
-                self._body_frames.append(k)
-        tool_idx = None
-        if self.tool.cloud is not None:
-            tool_idx = len(bodies)
-            bodies.append((self.tool.name, self.tool.cloud))
-            self._body_frames.append(n + 1)
+        frames = self._body_frames
+        bodies = [
+            (self.robot.link_names[k], clouds[k]) if k <= n else (self.tool.name, self.tool.cloud)
+            for k in frames
+        ]
+        tool_idx = len(bodies) - 1 if frames and frames[-1] == n + 1 else None
         obstacles = [(m.name, m.cloud) for m in self.machines]
         base_idx = None
         if clouds[0] is not None:
@@ -365,12 +368,12 @@ class Workcell:
         for b in range(len(bodies)):
             for o in range(len(self.machines)):
                 pairs.append((b, o))
-            if base_idx is not None and self._body_frames[b] > 1:
+            if base_idx is not None and frames[b] > 1:
                 pairs.append((b, base_idx))
         self_pairs = []
         if tool_idx is not None:
             for b in range(tool_idx):
-                if self._body_frames[b] <= n - 2:
+                if frames[b] <= n - 2:
                     self_pairs.append((tool_idx, b))
         return CollisionModel(
             obstacles,
@@ -383,8 +386,6 @@ class Workcell:
 
     def body_poses(self, q: Any) -> Array:
         """Poses (..., B, 4, 4) of the collision bodies (links, then tool) in the cell frame."""
-        model = self.collision_model
-        del model
         F = self.robot.link_frames(q, self.base)
         return F[..., self._body_frames, :, :]
 
@@ -424,8 +425,7 @@ class Workcell:
         """Like :meth:`check` on precomputed ``robot.link_frames(q, base)`` (N, n + 2, 4, 4);
         returns the geometry layer's CollisionReport (no pair names). ``at_least``: see
         :meth:`cloudtraj.geometry.collision.CollisionModel.check`."""
-        model = self.collision_model
-        return model.check(
+        return self.collision_model.check(
             frames[:, self._body_frames], precise=precise, exact=exact, at_least=at_least
         )
 
