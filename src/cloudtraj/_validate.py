@@ -56,3 +56,16 @@ def as_float_array(
     if finite and not np.all(np.isfinite(arr)):
         raise InputError(f"{name} contains NaN or inf")
     return arr
+
+
+def positive_float(value: Any, name: str, unit: str = "m") -> float:
+    """``value`` as a positive finite float, else an InputError naming ``name`` and ``unit``."""
+    import math
+
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a positive number ({unit})", value=value) from exc
+    if not math.isfinite(v) or v <= 0.0:
+        raise InputError(f"{name} must be a positive finite number ({unit})", value=value)
+    return v

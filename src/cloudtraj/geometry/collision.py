@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
+from cloudtraj._validate import positive_float
 from cloudtraj.errors import InputError
 from cloudtraj.geometry.pointcloud import PointCloud
 
@@ -476,14 +477,7 @@ def _threads() -> int:
         return max(1, min(8, os.cpu_count() or 1))
 
 
-def _positive(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a positive number (m)", value=value) from exc
-    if not math.isfinite(v) or v <= 0:
-        raise InputError(f"{name} must be a positive finite number (m)", value=value)
-    return v
+_positive = positive_float
 
 
 def _nonneg(value: Any, name: str) -> float:

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cloudtraj._validate import as_float_array
+from cloudtraj._validate import as_float_array, positive_float
 from cloudtraj.errors import InputError, UnitsWarning
 
 __all__ = ["PointCloud", "MM_EXTENT_WARN_M"]
@@ -34,14 +34,7 @@ _EXPECTED = (
 )
 
 
-def _positive(value: Any, name: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a positive number (m)", value=value) from exc
-    if not math.isfinite(v) or v <= 0.0:
-        raise InputError(f"{name} must be a positive finite number (m)", value=value)
-    return v
+_positive = positive_float
 
 
 def _pose(pose: ArrayLike | None, name: str = "pose") -> NDArray[np.float64] | None:

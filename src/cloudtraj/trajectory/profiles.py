@@ -97,6 +97,27 @@ class Quintic(PiecewisePolynomial):
         self._set(breaks, coeffs)
 
 
+def _via_arrays(
+    q0: ArrayLike, qv: ArrayLike, q1: ArrayLike, T: ArrayLike, tv: ArrayLike | None
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Validated, broadcast (q0, qv, q1, tv, T) of a one-via-point profile; tv defaults to T/2."""
+    (a0, av, a1), n = _joint_arrays(q0=q0, qv=qv, q1=q1)
+    Tv = _positive_time(T, "T")
+    tvv = 0.5 * Tv if tv is None else as_float_array(tv, "tv")
+    batch = _broadcast_batch(a0.shape[:-1], av.shape[:-1], a1.shape[:-1], Tv.shape, tvv.shape)
+    Tb = np.broadcast_to(Tv, batch)
+    tvb = np.broadcast_to(tvv, batch)
+    if np.any(tvb <= 0.0) or np.any(tvb >= Tb):
+        raise InputError("tv must lie strictly between 0 and T", field="tv", value=tv)
+    return (
+        np.broadcast_to(a0, batch + (n,)).copy(),
+        np.broadcast_to(av, batch + (n,)).copy(),
+        np.broadcast_to(a1, batch + (n,)).copy(),
+        tvb.copy(),
+        Tb.copy(),
+    )
+
+
 class TwoQuintics(PiecewisePolynomial):
     """Two rest-to-rest quintics through a via-point.
 
@@ -119,19 +140,8 @@ class TwoQuintics(PiecewisePolynomial):
     def __init__(
         self, q0: ArrayLike, qv: ArrayLike, q1: ArrayLike, tv: ArrayLike, T: ArrayLike
     ) -> None:
-        (a0, av, a1), n = _joint_arrays(q0=q0, qv=qv, q1=q1)
-        Tv = _positive_time(T, "T")
-        tvv = as_float_array(tv, "tv")
-        batch = _broadcast_batch(a0.shape[:-1], av.shape[:-1], a1.shape[:-1], Tv.shape, tvv.shape)
-        Tb = np.broadcast_to(Tv, batch)
-        tvb = np.broadcast_to(tvv, batch)
-        if np.any(tvb <= 0.0) or np.any(tvb >= Tb):
-            raise InputError("tv must lie strictly between 0 and T", field="tv", value=tv)
-        self.q0 = np.broadcast_to(a0, batch + (n,)).copy()
-        self.qv = np.broadcast_to(av, batch + (n,)).copy()
-        self.q1 = np.broadcast_to(a1, batch + (n,)).copy()
-        self.tv = tvb.copy()
-        self.T = Tb.copy()
+        self.q0, self.qv, self.q1, self.tv, self.T = _via_arrays(q0, qv, q1, T, tv)
+        batch = self.T.shape
         c1 = _quintic_coeffs(self.q0, self.qv - self.q0, self.tv)
         c2 = _quintic_coeffs(self.qv, self.q1 - self.qv, self.T - self.tv)
         breaks = np.stack([np.zeros(batch), self.tv, self.T], axis=-1)
@@ -168,19 +178,8 @@ class SexticVia(PiecewisePolynomial):
         T: ArrayLike,
         tv: ArrayLike | None = None,
     ) -> None:
-        (a0, av, a1), n = _joint_arrays(q0=q0, qv=qv, q1=q1)
-        Tv = _positive_time(T, "T")
-        tvv = 0.5 * Tv if tv is None else as_float_array(tv, "tv")
-        batch = _broadcast_batch(a0.shape[:-1], av.shape[:-1], a1.shape[:-1], Tv.shape, tvv.shape)
-        Tb = np.broadcast_to(Tv, batch)
-        tvb = np.broadcast_to(tvv, batch)
-        if np.any(tvb <= 0.0) or np.any(tvb >= Tb):
-            raise InputError("tv must lie strictly between 0 and T", field="tv", value=tv)
-        self.q0 = np.broadcast_to(a0, batch + (n,)).copy()
-        self.qv = np.broadcast_to(av, batch + (n,)).copy()
-        self.q1 = np.broadcast_to(a1, batch + (n,)).copy()
-        self.tv = tvb.copy()
-        self.T = Tb.copy()
+        self.q0, self.qv, self.q1, self.tv, self.T = _via_arrays(q0, qv, q1, T, tv)
+        batch, n = self.T.shape, self.q0.shape[-1]
         sv = self.tv / self.T
         k = np.arange(3, 7, dtype=np.float64)
         A = np.empty(batch + (4, 4))
