@@ -313,3 +313,20 @@ def test_csv_bad_input(tmp_path: Path) -> None:
     with pytest.raises(InputError, match=r"t must have shape \(K,\), got \(4, 1\)"):
         to_csv(out, t[:, None], q)
     assert not out.exists()
+
+
+def test_atomic_outputs_get_ordinary_permissions(tmp_path):
+    """Regression: files written through a temporary file were private (0600)."""
+    import os
+    import stat
+
+    from cloudtraj._io import atomic_write_text
+
+    old = os.umask(0o022)
+    try:
+        atomic_write_text(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE((tmp_path / "a.txt").stat().st_mode)
+    assert mode == 0o644
+    assert not list(tmp_path.glob(".*.tmp"))
