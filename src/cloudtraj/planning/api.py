@@ -11,7 +11,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj.errors import CloudtrajError, InputError, NoPlanError
-from cloudtraj.planning.optimize import Progress, genetic_search, pattern_search, time_scale
+from cloudtraj.planning.optimize import (
+    Progress,
+    genetic_search,
+    pattern_search,
+    scaled_front,
+    time_scale,
+)
 from cloudtraj.planning.problem import CONSTRAINTS, PlanProblem, n_via_for
 from cloudtraj.planning.result import PlanResult, PlanStatus
 from cloudtraj.planning.verify import verify_profile
@@ -204,10 +210,7 @@ def plan(
     x = search.x
     front = None
     if search.front is not None:
-        r = problem.evaluate(search.front)
-        order = np.argsort(r["time"])
-        front = np.stack([r["time"][order], r["jerk"][order]], axis=1)
-        search_front_x = search.front[order]
+        search_front_x, front = scaled_front(problem, search.front)
     else:
         search_front_x = None
     if opts.refine_iterations and not search.interrupted:

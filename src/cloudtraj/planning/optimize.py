@@ -184,3 +184,54 @@ def time_scale(problem: PlanProblem, x: Array) -> Array:
             break
         scale = min(scale * 1.05, s_hi)
     return best
+
+
+def non_dominated(F: Array) -> Array:
+    """Indices of the non-dominated rows of F (M, 2), sorted by the first objective."""
+    order = np.lexsort((F[:, 1], F[:, 0]))
+    keep = []
+    best = np.inf
+    for i in order:
+        if F[i, 1] < best:
+            keep.append(i)
+            best = F[i, 1]
+    return np.asarray(keep, dtype=np.int64)
+
+
+def scaled_front(problem: PlanProblem, X: Array, n_scales: int = 16) -> tuple[Array, Array]:
+    """Widen a time-jerk front by uniform time scaling of each of its members.
+
+    Scaling a candidate's intervals by s keeps its path, maps time to s T and jerk to J / s^5:
+    each member of an NSGA-II front spans a whole curve of trade-offs. Every member is scaled
+    from its fastest kinematically admissible s (velocity and acceleration peaks) up to the
+    interval bounds, all candidates are evaluated in one batch, and the feasible,
+    non-dominated ones are returned.
+
+    Returns
+    -------
+    X : (M, n_var) float — the new front, by increasing time
+    F : (M, 2) float — (execution time s, jerk integral) of each
+    """
+    n_w = problem.p + 1
+    d = problem.decode(X)
+    pk = d.traj.peaks()
+    lim = problem.robot.limits
+    s_min = np.maximum(
+        np.max(pk.qd / lim.velocity, axis=-1), np.sqrt(np.max(pk.qdd / lim.acceleration, axis=-1))
+    )
+    w = X[:, -n_w:]
+    s_max = np.maximum(np.min(problem.xu[-n_w:] / w, axis=1), s_min)
+    frac = np.linspace(0.0, 1.0, n_scales)
+    scale = s_min[:, None] * (s_max / s_min)[:, None] ** frac[None, :]  # (M, S), geometric
+    cand = np.repeat(X, n_scales, axis=0)
+    cand[:, -n_w:] = (w[:, None, :] * scale[:, :, None]).reshape(-1, n_w)
+    cand = np.vstack([X, np.clip(cand, problem.xl, problem.xu)])
+    r = problem.evaluate(cand)
+    ok = np.all(r["G"] <= 0, axis=1)
+    if not ok.any():
+        Fx = np.stack([r["time"], r["jerk"]], axis=1)[: len(X)]
+        o = np.argsort(Fx[:, 0])
+        return X[o], Fx[o]
+    C, F = cand[ok], np.stack([r["time"][ok], r["jerk"][ok]], axis=1)
+    keep = non_dominated(F)
+    return C[keep], F[keep]
