@@ -135,6 +135,14 @@ def test_pareto_front_is_non_dominated(cell):
     for i in range(len(F)):
         dominated = np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1)
         assert not dominated.any()
+    # each member's intervals add up to its time, and the time scaling spreads the front
+    # well beyond the search's own members
+    assert res.front_x is not None and len(res.front_x) == len(F)
+    assert F[-1, 0] > 1.5 * F[0, 0]
+    for k in (0, len(F) // 2, len(F) - 1):
+        x = res.front_x[k]
+        w = x[-2:]
+        assert sum(w) == pytest.approx(F[k, 0], rel=1e-12)
 
 
 def test_bad_input(cell):
