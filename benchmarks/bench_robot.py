@@ -79,8 +79,16 @@ def main() -> None:
 
         t_ref = best_of(opw_loop, 3)
         ref_sols = opw_loop()
-        print(row("IK (targets)", len(T) / t_ik, 2000 / t_ref, "tgt/s"))
-        print(row("IK (solutions in bounds)", n_sol / t_ik, ref_sols / t_ref, "sol/s"))
+        q_ref = q[:20_000]
+        t_near = best_of(lambda: robot.ik_nearest_batch(T, q_ref), 3)
+
+        def opw_near() -> int:
+            return sum(len(ref.inverse(p, tuple(q_ref[k]))) for k, p in enumerate(poses))
+
+        t_ref_near = best_of(opw_near, 3)
+        print(row("IK nearest (compiled)", len(T) / t_near, 2000 / t_ref_near, "tgt/s"))
+        print(row("IK all solutions (numpy)", len(T) / t_ik, 2000 / t_ref, "tgt/s"))
+        print(row("IK solutions in bounds (numpy)", n_sol / t_ik, ref_sols / t_ref, "sol/s"))
     except ImportError:
         print(
             f"IK: ours {len(T) / t_ik:,.0f} targets/s, {n_sol / t_ik:,.0f} solutions/s "

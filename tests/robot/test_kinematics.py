@@ -228,3 +228,25 @@ def test_non_opw_chain_gets_no_ik(tmp_path):
     P[4, 1, 3] += 0.05  # offset joint 5 sideways: axes 4-6 no longer meet
     assert opw_from_chain(P, r.axes, r.flange) is None
     assert opw_from_chain(r.placements, r.axes, r.flange) is not None
+
+
+def test_compiled_nearest_ik_matches_the_numpy_path(robot, rng):
+    """ik_nearest_batch (compiled) picks the same solution as ik() + argmin over candidates."""
+    q = _configs(robot, rng, 3000)
+    T = robot.fk(q)
+    q_ref = q + rng.normal(0, 0.4, q.shape)
+    got, ok = robot.ik_nearest_batch(T, q_ref)
+    sols = robot.ik(T)
+    d = np.where(sols.valid, np.linalg.norm(sols.q - q_ref[:, None], axis=-1), np.inf)
+    ref = np.take_along_axis(sols.q, np.argmin(d, -1)[:, None, None], axis=-2)[:, 0]
+    np.testing.assert_array_equal(ok, np.isfinite(d.min(-1)))
+    # away from the wrist singularity the same joints; at q5 ~ 0 only q4 + q6 is defined,
+    # so there the same pose
+    regular = ok & (np.abs(ref[:, 4]) > 1e-3)
+    np.testing.assert_allclose(got[regular], ref[regular], atol=1e-9)
+    np.testing.assert_allclose(robot.fk(got[ok]), T[ok], atol=1e-9)
+    # batch shapes broadcast, unreachable targets are masked
+    far = np.eye(4)
+    far[:3, 3] = [6.0, 0, 1]
+    qb, okb = robot.ik_nearest_batch(np.stack([T[0], far]), np.zeros(6))
+    assert okb.tolist() == [True, False] and np.isnan(qb[1]).all()

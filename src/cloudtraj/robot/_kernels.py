@@ -251,3 +251,156 @@ def rnea(A, B, C, t, axes, mass, com, inertia, gravity, q, qd, qdd, tau):  # pra
                 nn[r] += Nm[i, r] + tmp[r]
                 f[r] += F[i, r]
             tau[m, i] = nn[0] * axes[i, 0] + nn[1] * axes[i, 1] + nn[2] * axes[i, 2]
+
+
+@nb.njit(cache=True, nogil=True)
+def _rot_principal(t, ax, sg, flange, q, R):  # pragma: no cover - compiled
+    """Flange rotation (3, 3) of one configuration of an aligned principal-axis chain."""
+    for r in range(3):
+        for k in range(3):
+            R[r, k] = 1.0 if r == k else 0.0
+    for i in range(q.shape[0]):
+        _turn(R, ax[i], sg[i] * np.sin(q[i]), np.cos(q[i]))
+    out = np.empty((3, 3))
+    for r in range(3):
+        for k in range(3):
+            out[r, k] = R[r, 0] * flange[0, k] + R[r, 1] * flange[1, k] + R[r, 2] * flange[2, k]
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
+def opw_nearest(par, offsets, signs, t, ax, sg, flange, a6, lower, upper, T, qref, out_q, out_ok):
+    """Analytic OPW IK, nearest valid solution to ``qref``, per target (compiled twin of
+    ``Robot.ik`` + ``ik_nearest_batch``): the 8 branches, the joint-6 polish, every 2*pi copy
+    of the joints whose span exceeds 2*pi, the bounds (1e-9 rad slack), the Euclidean nearest.
+
+    par = (a1, a2, b, c1, c2, c3, c4); T (N, 4, 4); qref (N, 6) -> out_q (N, 6), out_ok (N,).
+    """  # pragma: no cover - compiled
+    a1, a2, b, c1, c2, c3, c4 = par[0], par[1], par[2], par[3], par[4], par[5], par[6]
+    N = T.shape[0]
+    tol = 1e-9
+    k_2 = a2 * a2 + c3 * c3
+    g = np.arctan2(a2, c3)
+    Rtmp = np.empty((3, 3))
+    qc = np.empty(6)
+    best_q = np.empty(6)
+    wide = np.empty(6, dtype=np.bool_)
+    widx = np.empty(6, dtype=np.int64)
+    nw = 0
+    for j in range(6):
+        wide[j] = (upper[j] - lower[j]) > 2 * np.pi + 1e-9
+        if wide[j]:
+            widx[nw] = j
+            nw += 1
+    qk = np.empty(6)
+    E = np.empty((3, 3))
+    for m in range(N):
+        Rm = T[m]
+        cx = Rm[0, 3] - c4 * Rm[0, 2]
+        cy = Rm[1, 3] - c4 * Rm[1, 2]
+        cz = Rm[2, 3] - c4 * Rm[2, 2]
+        nx1 = np.sqrt(max(cx * cx + cy * cy - b * b, 0.0)) - a1
+        s1_2 = nx1 * nx1 + (cz - c1) ** 2
+        s2_2 = (nx1 + 2 * a1) ** 2 + (cz - c1) ** 2
+        s1 = np.sqrt(s1_2)
+        s2 = np.sqrt(s2_2)
+        base = np.arctan2(cy, cx)
+        off1 = np.arctan2(b, nx1 + a1)
+        x_a1 = (s1_2 + c2 * c2 - k_2) / (2 * s1 * c2) if s1 > 0 else 2.0
+        x_a2 = (s2_2 + c2 * c2 - k_2) / (2 * s2 * c2) if s2 > 0 else 2.0
+        x_b1 = (s1_2 - c2 * c2 - k_2) / (2 * c2 * np.sqrt(k_2))
+        x_b2 = (s2_2 - c2 * c2 - k_2) / (2 * c2 * np.sqrt(k_2))
+        ok1 = abs(x_a1) <= 1 + tol and abs(x_b1) <= 1 + tol
+        ok2 = abs(x_a2) <= 1 + tol and abs(x_b2) <= 1 + tol
+        A1 = np.arccos(min(max(x_a1, -1.0), 1.0))
+        A2 = np.arccos(min(max(x_a2, -1.0), 1.0))
+        B1 = np.arccos(min(max(x_b1, -1.0), 1.0))
+        B2 = np.arccos(min(max(x_b2, -1.0), 1.0))
+        phi1 = np.arctan2(nx1, cz - c1)
+        phi2 = np.arctan2(nx1 + 2 * a1, cz - c1)
+        best_d = np.inf
+        for br in range(4):
+            if br < 2:
+                t1 = base - off1
+                t2 = -A1 + phi1 if br == 0 else A1 + phi1
+                t3 = B1 - g if br == 0 else -B1 - g
+                okk = ok1
+            else:
+                t1 = base + off1 - np.pi
+                t2 = -A2 - phi2 if br == 2 else A2 - phi2
+                t3 = B2 - g if br == 2 else -B2 - g
+                okk = ok2
+            if not okk:
+                continue
+            s1p, c1p = np.sin(t1), np.cos(t1)
+            s23, c23 = np.sin(t2 + t3), np.cos(t2 + t3)
+            ux, uy, uz = s23 * c1p, s23 * s1p, c23
+            zx, zy, zz = Rm[0, 2], Rm[1, 2], Rm[2, 2]
+            mm = zx * ux + zy * uy + zz * uz
+            crx = zy * uz - zz * uy
+            cry = zz * ux - zx * uz
+            crz = zx * uy - zy * ux
+            t5 = np.arctan2(np.sqrt(crx * crx + cry * cry + crz * crz), mm)
+            t4 = np.arctan2(
+                Rm[1, 2] * c1p - Rm[0, 2] * s1p,
+                Rm[0, 2] * c23 * c1p + Rm[1, 2] * c23 * s1p - Rm[2, 2] * s23,
+            )
+            t6 = np.arctan2(
+                Rm[0, 1] * s23 * c1p + Rm[1, 1] * s23 * s1p + Rm[2, 1] * c23,
+                -Rm[0, 0] * s23 * c1p - Rm[1, 0] * s23 * s1p - Rm[2, 0] * c23,
+            )
+            for w in range(2):
+                d46 = 0.0 if w == 0 else np.pi
+                th = (t1, t2, t3, t4 + d46, t5 if w == 0 else -t5, t6 - d46)
+                for j in range(6):
+                    qc[j] = signs[j] * th[j] + offsets[j]
+                # polish joint 6: remove the residual rotation about its axis
+                F = _rot_principal(t, ax, sg, flange, qc, Rtmp)
+                for r in range(3):
+                    for k in range(3):
+                        E[r, k] = F[0, r] * Rm[0, k] + F[1, r] * Rm[1, k] + F[2, r] * Rm[2, k]
+                vx = 0.5 * (E[2, 1] - E[1, 2])
+                vy = 0.5 * (E[0, 2] - E[2, 0])
+                vz = 0.5 * (E[1, 0] - E[0, 1])
+                qc[5] += np.arctan2(
+                    vx * a6[0] + vy * a6[1] + vz * a6[2], 0.5 * (E[0, 0] + E[1, 1] + E[2, 2] - 1.0)
+                )
+                for j in range(6):  # wrap to [-pi, pi)
+                    qc[j] = (qc[j] + np.pi) % (2 * np.pi) - np.pi
+                # the joints with a span under 2*pi must be inside their bounds as they are
+                inside = True
+                for j in range(6):
+                    if not wide[j] and (qc[j] < lower[j] - 1e-9 or qc[j] > upper[j] + 1e-9):
+                        inside = False
+                if not inside:
+                    continue
+                # every 2*pi copy of the wide joints: 3 ** n_wide candidates
+                for c0 in range(3**nw):
+                    code = c0
+                    cand_ok = True
+                    for j in range(6):
+                        qk[j] = qc[j]
+                    for w2 in range(nw):
+                        j = widx[w2]
+                        qk[j] = qc[j] + 2 * np.pi * (code % 3 - 1)
+                        code //= 3
+                        if qk[j] < lower[j] - 1e-9 or qk[j] > upper[j] + 1e-9:
+                            cand_ok = False
+                    if not cand_ok:
+                        continue
+                    dist = 0.0
+                    for j in range(6):
+                        dv = qk[j] - qref[m, j]
+                        dist += dv * dv
+                    if dist < best_d:
+                        best_d = dist
+                        for j in range(6):
+                            best_q[j] = min(max(qk[j], lower[j]), upper[j])
+        if best_d < np.inf:
+            out_ok[m] = True
+            for j in range(6):
+                out_q[m, j] = best_q[j]
+        else:
+            out_ok[m] = False
+            for j in range(6):
+                out_q[m, j] = np.nan

@@ -677,7 +677,7 @@ class Robot:
             )
         return q[0]
 
-    def ik_nearest_batch(self, T: Any, q_ref: Any) -> tuple[Array, Array]:
+    def ik_nearest_batch(self, T: Any, q_ref: Any) -> tuple[Array, NDArray[np.bool_]]:
         """Batch twin of :meth:`ik_nearest`: failures come back as a mask.
 
         Parameters
@@ -690,6 +690,9 @@ class Robot:
         q : (..., n) float, rad (NaN where unreachable)
         ok : (...,) bool
         """
+        fast = self._principal
+        if self.opw is not None and fast is not None and self.n_joints == 6:
+            return self._ik_nearest_compiled(T, q_ref, fast)
         sols = self.ik(T)
         qr = check_q(q_ref, self.n_joints, "q_ref")
         d = np.linalg.norm(sols.q - qr[..., None, :], axis=-1)
@@ -699,6 +702,34 @@ class Robot:
         ok = np.isfinite(np.take_along_axis(d, k[..., None], axis=-1)[..., 0])
         q = np.where(ok[..., None], q, np.nan)
         return q, ok
+
+    def _ik_nearest_compiled(
+        self, T: Any, q_ref: Any, fast: tuple[Array, Array, Array]
+    ) -> tuple[Array, NDArray[np.bool_]]:
+        """The compiled twin of ``ik`` + nearest selection (same candidates, same rule)."""
+        from cloudtraj.robot import _kernels
+
+        assert self.opw is not None  # checked by the caller
+        Ta = np.asarray(T, dtype=np.float64)
+        if Ta.shape[-2:] != (4, 4):
+            raise InputError(f"T must have shape (..., 4, 4), got {Ta.shape}")
+        if not np.all(np.isfinite(Ta)):
+            raise InputError("T contains NaN or inf")
+        qr = check_q(q_ref, self.n_joints, "q_ref")
+        batch = np.broadcast_shapes(Ta.shape[:-2], qr.shape[:-1])
+        Tf = np.ascontiguousarray(np.broadcast_to(Ta, batch + (4, 4)).reshape(-1, 4, 4))
+        qf = np.ascontiguousarray(np.broadcast_to(qr, batch + (6,)).reshape(-1, 6))
+        o = self.opw
+        par = np.array([o.a1, o.a2, o.b, o.c1, o.c2, o.c3, o.c4])
+        a6 = self.flange[:3, :3].T @ self.axes[-1]
+        out_q = np.empty_like(qf)
+        out_ok = np.empty(len(qf), dtype=np.bool_)
+        lim = self.limits
+        _kernels.opw_nearest(
+            par, np.asarray(o.offsets, float), np.asarray(o.signs, float), *fast,
+            self.flange, a6, lim.lower, lim.upper, Tf, qf, out_q, out_ok,
+        )  # fmt: skip
+        return out_q.reshape(batch + (6,)), out_ok.reshape(batch)
 
     def within_bounds(self, q: Any) -> Array:
         """(..., n) -> (...,) bool: every joint inside its position bounds."""
