@@ -197,3 +197,41 @@ def test_evaluation_does_not_depend_on_the_batch(cell):
         alone = P.evaluate(X[i : i + 1])
         np.testing.assert_array_equal(alone["G"][0], together["G"][i])
         assert alone["F"][0] == together["F"][i]
+
+
+def test_search_clearance_is_a_lower_bound_of_the_exact_one(cell):
+    """The coarse-to-fine, 'at least' collision pass of the search never overstates the
+    clearance: per candidate it is <= the exact minimum over the same samples."""
+    from cloudtraj.planning.problem import PlanProblem
+
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
+    P = PlanProblem(
+        cell,
+        q0,
+        q1,
+        profile="sextic-via",
+        n_via=1,
+        alpha=0.5,
+        dt=0.025,
+        lead="wrist",
+        via_box=box,
+        w_bounds=(0.5, 3.0),
+    )
+    rng = np.random.default_rng(11)
+    X = rng.uniform(P.xl, P.xu, (40, P.n_var))
+    X[:10] = P.seeds()[:10]
+    r = P.evaluate(X)
+    d = P.decode(X)
+    checked = 0
+    for i in np.flatnonzero(np.isfinite(r["clearance"])):
+        traj = d.traj[i]
+        K = int(np.ceil(float(traj.duration) / P.dt)) + 1
+        t = np.linspace(0.0, float(traj.duration), K)
+        exact = cell.check(traj.sample(t).q).clearance_m.min()
+        if exact >= cell.margin:
+            assert r["clearance"][i] <= exact + 1e-12
+            checked += 1
+        else:  # a contact: the search stops at the first one, but it does find it
+            assert r["clearance"][i] < cell.margin and r["G"][i, 5] > 0
+    assert checked >= 5

@@ -269,9 +269,10 @@ class PlanProblem:
             # Feasibility needs every sample at least `need` away; above that the exact
             # clearance does not change the ranking (feasible candidates compete on F alone).
             # Coarse to fine: every COARSE-th sample is checked first; a fine sample whose
-            # TCP path distance D to its coarse neighbour leaves that neighbour's clearance
-            # c - D >= need is certified without a check (the TCP displacement bounds the
-            # bodies' as above); only the others are checked.
+            # TCP path distance D to its coarse neighbour leaves that neighbour's proven
+            # clearance (a lower bound, see `lower`) minus D >= need is certified without a
+            # check (the TCP displacement bounds the bodies' as above); only the others are
+            # checked.
             m = self.COARSE
             cum = np.zeros((pop, Kmax))
             cum[:, 1:] = np.cumsum(np.where(np.isnan(step), 0.0, step), axis=1)
@@ -285,12 +286,20 @@ class PlanProblem:
             pos[r_i, c_i] = np.arange(len(r_i))
             cl = np.full((pop, Kmax), np.inf)
             hit = np.zeros((pop, Kmax), dtype=bool)
+            model = self.cell.collision_model
+            band, tol = model.exact_band, model.tolerance
+
+            def lower(c: Array, q: Array) -> Array:
+                # A proven lower bound of the true clearance from a query's answer: exact
+                # below the model's exact band; above it the truth is at least the band, and
+                # at least min(q, c - tol) (c is an upper bound within tol).
+                return np.where(c < band, c, np.maximum(band, np.minimum(q, c - tol)))
+
             rc, cc = np.nonzero(coarse)
             fr = frames[pos[rc, cc]]
-            rep = self.cell.check_frames(
-                fr, precise=self.precise, exact=False, at_least=need[rc] + Dmax[rc, cc]
-            )
-            cl[rc, cc] = rep.clearance_m
+            q_c = need[rc] + Dmax[rc, cc]
+            rep = self.cell.check_frames(fr, precise=self.precise, exact=False, at_least=q_c)
+            cl[rc, cc] = lower(rep.clearance_m, q_c)
             hit[rc, cc] = rep.collision
             bound = np.take_along_axis(cl, j, axis=1) - D
             rest = sel & ~coarse & ~(bound >= need[:, None])
@@ -299,7 +308,7 @@ class PlanProblem:
                 rep = self.cell.check_frames(
                     frames[pos[rf, cf]], precise=self.precise, exact=False, at_least=need[rf]
                 )
-                cl[rf, cf] = rep.clearance_m
+                cl[rf, cf] = lower(rep.clearance_m, need[rf])
                 hit[rf, cf] = rep.collision
             certified = sel & ~coarse & ~rest
             cl[certified] = bound[certified]
