@@ -170,25 +170,21 @@ def test_ctrl_c_returns_the_best_so_far(cell):
     assert res.generations == 3 and res.trajectory is not None
 
 
+def _m1_m2_problem(cell, profile, n_via, w_bounds):
+    """The M1 -> M2 problem with a fixed via-point box, for tests of the evaluator."""
+    from cloudtraj.planning.problem import PlanProblem
+
+    box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
+    return PlanProblem(
+        cell, cell.station_q("M1"), cell.station_q("M2"), profile=profile, n_via=n_via,
+        alpha=0.5, dt=0.025, lead="wrist", via_box=box, w_bounds=w_bounds,
+    )  # fmt: skip
+
+
 def test_evaluation_does_not_depend_on_the_batch(cell):
     """A candidate's constraints are the same alone or among others (regression: the sample
     grid once followed the longest candidate of the batch)."""
-    from cloudtraj.planning.problem import PlanProblem
-
-    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
-    box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
-    P = PlanProblem(
-        cell,
-        q0,
-        q1,
-        profile="bspline",
-        n_via=4,
-        alpha=0.5,
-        dt=0.025,
-        lead="wrist",
-        via_box=box,
-        w_bounds=(0.1, 2.0),
-    )
+    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
     rng = np.random.default_rng(4)
     X = rng.uniform(P.xl, P.xu, (30, P.n_var))
     X[:8] = P.seeds()[:8]
@@ -202,22 +198,7 @@ def test_evaluation_does_not_depend_on_the_batch(cell):
 def test_search_clearance_is_a_lower_bound_of_the_exact_one(cell):
     """The coarse-to-fine, 'at least' collision pass of the search never overstates the
     clearance: per candidate it is <= the exact minimum over the same samples."""
-    from cloudtraj.planning.problem import PlanProblem
-
-    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
-    box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
-    P = PlanProblem(
-        cell,
-        q0,
-        q1,
-        profile="sextic-via",
-        n_via=1,
-        alpha=0.5,
-        dt=0.025,
-        lead="wrist",
-        via_box=box,
-        w_bounds=(0.5, 3.0),
-    )
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
     rng = np.random.default_rng(11)
     X = rng.uniform(P.xl, P.xu, (40, P.n_var))
     X[:10] = P.seeds()[:10]
