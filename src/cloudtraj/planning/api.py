@@ -236,24 +236,6 @@ def plan(
     )
 
 
-def result_for(cell: Any, problem: PlanProblem, x: Array, **kw: Any) -> PlanResult:
-    """The verified result of one decision vector (used for fronts and tests)."""
-    return _finish(
-        cell,
-        problem,
-        x,
-        kw.get("start", ""),
-        kw.get("goal", ""),
-        kw.get("seed", 0),
-        False,
-        0,
-        time.perf_counter(),
-        kw.get("options") or PlanOptions(),
-        None,
-        None,
-    )
-
-
 def _finish(
     cell: Any,
     problem: PlanProblem,

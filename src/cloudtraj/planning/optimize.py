@@ -65,6 +65,11 @@ def _pymoo_problem(problem: PlanProblem, n_obj: int) -> Any:
     return _P()
 
 
+def _objective(problem: PlanProblem, F: Array) -> Array:
+    """Eq. 6.2 of pymoo's stored objectives: F (M, 1) is it already, F (M, 2) is (time, jerk)."""
+    return F[:, 0] if F.shape[1] == 1 else problem.objective(F[:, 0], F[:, 1])
+
+
 def genetic_search(
     problem: PlanProblem,
     *,
@@ -102,7 +107,7 @@ def genetic_search(
             gen += 1
             if progress is not None:
                 opt = algo.opt
-                f = float(np.min(opt.get("F")[:, 0])) if len(opt) else float("nan")
+                f = float(np.min(_objective(problem, opt.get("F")))) if len(opt) else float("nan")
                 feas = bool(np.any(opt.get("feas"))) if len(opt) else False
                 progress(gen, generations, f, feas)
     except KeyboardInterrupt:
@@ -110,15 +115,17 @@ def genetic_search(
         log.warning("interrupted after %d generations; returning the best so far", gen)
     pop = algo.pop if algo.pop is not None else algo.opt
     opt = algo.opt
+    # pymoo keeps each individual's F and G; the evaluation does not depend on the batch, so
+    # they are what a new evaluation would give.
     if pareto:
         mask = np.asarray(opt.get("feas")).reshape(-1)
         front = opt.get("X")[mask] if np.any(mask) else opt.get("X")
-        r = problem.evaluate(pop.get("X"))
-        best = pop.get("X")[better(r["F"], r["G"])]
+        best = pop.get("X")[better(_objective(problem, pop.get("F")), pop.get("G"))]
         return Search(best, front, gen, interrupted)
     X = np.vstack([opt.get("X"), pop.get("X")])
-    r = problem.evaluate(X)
-    return Search(X[better(r["F"], r["G"])], None, gen, interrupted)
+    F = np.concatenate([opt.get("F")[:, 0], pop.get("F")[:, 0]])
+    G = np.vstack([opt.get("G"), pop.get("G")])
+    return Search(X[better(F, G)], None, gen, interrupted)
 
 
 def pattern_search(

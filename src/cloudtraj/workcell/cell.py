@@ -412,7 +412,7 @@ class Workcell:
         qa = np.asarray(q, dtype=np.float64)
         if qa.ndim != 2 or qa.shape[1] != self.robot.n_joints:
             raise InputError(f"q must have shape (N, {self.robot.n_joints}), got {qa.shape}")
-        rep = self.collision_model.check(self.body_poses(qa), precise=precise, exact=exact)
+        rep = self.check_frames(self.robot.link_frames(qa, self.base), precise, exact)
         pairs: list[tuple[str, str] | None] = [None] * len(qa)
         if names:
             for i in np.flatnonzero(rep.collision):
