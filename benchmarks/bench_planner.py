@@ -262,6 +262,18 @@ class Straightforward:
         for a, b in self.pairs:
             nb = len(self.obstacles[b]) if b in self.obstacles else len(self.bodies[b][1])
             self.n_prim_pairs += len(self.bodies[a][1]) * nb
+        # the sweep's source body of each pair (the smaller of a self pair), and the
+        # spheres of the bodies' clouds
+        m = cell.collision_model
+        self.sweep_pairs = [
+            (m.body_names[int(pr[0])], None if pr[2] < 0 else m.body_names[int(pr[2])])
+            for pr in m._pairs
+        ]
+        self.spheres = {}
+        for name, (k, _) in self.bodies.items():
+            pts = (cell.link_clouds[k] if k <= n else cell.tool.cloud).points
+            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            self.spheres[name] = (c, float(np.linalg.norm(pts - c, axis=1).max()))
         self.req = coal.DistanceRequest()
         self.res = coal.DistanceResult()
 
@@ -276,22 +288,51 @@ class Straightforward:
         out.append((self.data.oMi[self.n] * self.model.frames[self.fid].placement).homogeneous)
         return out
 
-    def clearance(self, q: np.ndarray) -> tuple[float, np.ndarray]:
-        """Min exact distance over the checked pairs, and the flange pose (cell frame)."""
+    def pair_distances(self, q: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Exact distance (P,) of every checked pair (coal on the primitives), and each
+        body's pose in the cell frame."""
         F = [self.cell.base @ T for T in self.frames(q)]
+        poses = {name: F[k] for name, (k, _) in self.bodies.items()}
         moved = {
             name: [(g, self._tf(F[k] @ P)) for g, P in prims]
             for name, (k, prims) in self.bodies.items()
         }
-        best = np.inf
-        for a, b in self.pairs:
+        out = np.full(len(self.pairs), np.inf)
+        for p, (a, b) in enumerate(self.pairs):
             others = self.obstacles[b] if b in self.obstacles else moved[b]
             for g1, t1 in moved[a]:
                 for g2, t2 in others:
                     self.res.clear()
-                    d = self.coal.distance(g1, t1, g2, t2, self.req, self.res)
-                    best = min(best, d)
-        return best, F[-1]
+                    out[p] = min(out[p], self.coal.distance(g1, t1, g2, t2, self.req, self.res))
+        return out, poses
+
+    def steps(self, poses: list[dict[str, np.ndarray]]) -> np.ndarray:
+        """(K - 1, P): the motion bound of PlanProblem's sweep, |dM c| + r ||dR||_2, with
+        (c, r) the source body's box centre and farthest point and numpy's spectral norm."""
+        cache: dict[tuple[str, str | None], np.ndarray] = {}
+        out = np.empty((len(poses) - 1, len(self.pairs)))
+        for p, key in enumerate(self.sweep_pairs):
+            if key not in cache:
+                src, tgt = key
+                c, r = self.spheres[src]
+                col = np.empty(len(poses) - 1)
+                for k in range(len(poses) - 1):
+                    M = []
+                    for P in (poses[k], poses[k + 1]):
+                        if tgt is None:
+                            M.append(P[src])
+                        else:  # rigid inverse of the target's pose, times the source's
+                            Rt, tt = P[tgt][:3, :3], P[tgt][:3, 3]
+                            A = np.eye(4)
+                            A[:3, :3] = Rt.T @ P[src][:3, :3]
+                            A[:3, 3] = Rt.T @ (P[src][:3, 3] - tt)
+                            M.append(A)
+                    dR = M[1][:3, :3] - M[0][:3, :3]
+                    shift = np.linalg.norm(dR @ c + M[1][:3, 3] - M[0][:3, 3])
+                    col[k] = shift + r * np.linalg.norm(dR, 2)
+                cache[key] = col
+            out[:, p] = cache[key]
+        return out
 
     def evaluate(self, X: np.ndarray) -> dict[str, np.ndarray]:
         pin, p, robot = self.pin, self.problem, self.robot
@@ -324,15 +365,15 @@ class Straightforward:
             G[i, 5] = 1.0
             if G[i, 0] > 0 or G[i, 2] > 0 or G[i, 3] > 0:
                 continue  # same cheap-first rule as PlanProblem.evaluate
-            c = np.empty(len(qs))
-            tcp = np.empty((len(qs), 3))
-            for k in range(len(qs)):
-                c[k], Fl = self.clearance(qs[k])
-                tcp[k] = (Fl @ self.cell.tool.tcp)[:3, 3]
-            hit = c < margin
-            need = margin + 0.5 * np.linalg.norm(np.diff(tcp, axis=0), axis=1).max()
-            clear[i] = c.min()
-            G[i, 5] = hit.mean() + (need - c.min()) / 0.05
+            # every pair at every sample, swept by half the larger of its two steps
+            dist, poses = zip(*(self.pair_distances(q) for q in qs), strict=True)
+            S = self.steps(list(poses))
+            zero = np.zeros((1, S.shape[1]))
+            sw = 0.5 * np.maximum(np.vstack([zero, S]), np.vstack([S, zero]))
+            eff = (np.array(dist) - sw).min(axis=1)
+            hit = eff < margin
+            clear[i] = min(eff.min(), margin)
+            G[i, 5] = hit.mean() + (margin - clear[i]) / 0.05
             if hit.any():
                 G[i, 5] = max(G[i, 5], 1e-3)
         return {"F": F, "G": G, "clearance": clear}
@@ -410,12 +451,13 @@ def section3(cell: Any, problem: Any, rec: Recorder) -> None:
     if both.any():
         dc = r_us["clearance"][both] - r_sf["clearance"][both]
         print(
-            f"    clearance, cloud (ours) - exact primitives (coal), where both tested: "
+            f"    swept clearance capped at the margin, clouds (ours) - primitives (coal), "
+            f"where both tested: "
             f"mean {dc.mean() * 1e3:+.1f} mm, min {dc.min() * 1e3:+.1f}, "
-            f"max {dc.max() * 1e3:+.1f} mm (margin {cell.margin * 1e3:.0f} mm)"
+            f"max {dc.max() * 1e3:+.1f} mm (margin {cell.margin * 1e3:.0f} mm; in contact, "
+            f"ours stops at the first contact, so its value is an upper bound)"
         )
-    # ours one candidate at a time: t_grid then samples each at its own duration, as the
-    # straightforward evaluator does (in a batch, K follows the batch's longest candidate)
+    # ours one candidate at a time (each has its own grid either way: same verdicts)
     f_one = np.array([feasible(problem.evaluate(x[None])["G"])[0] for x in X])
     print(
         f"    ours evaluated one candidate at a time agrees with the straightforward one on "

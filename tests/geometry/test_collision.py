@@ -178,3 +178,93 @@ def test_input_validation() -> None:
         CollisionModel(obstacles, bodies, obstacle_pairs=[(0, 1)])
     with pytest.raises(InputError, match="PointCloud"):
         CollisionModel([("m", np.zeros((3, 3)))], bodies)
+
+
+def _pair_distances(obstacles, bodies, checked, poses):
+    """(N, P) exact distance of every checked pair (cdist), in checked_pairs order."""
+    out = np.empty((len(poses), len(checked)))
+    for i in range(len(poses)):
+        W = [
+            c.points @ poses[i, b, :3, :3].T + poses[i, b, :3, 3] for b, (_, c) in enumerate(bodies)
+        ]
+        for p, (a, j, is_self) in enumerate(checked):
+            other = W[j] if is_self else obstacles[j][1].points
+            out[i, p] = cdist(W[a], other).min()
+    return out
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_sweep_against_brute_force(seed: int) -> None:
+    """With a per-pair sweep every answer refers to min_p (d_p - sweep_p), exactly as the
+    module's guarantees say; the cheap boxes (exact_boxes=False) change nothing else."""
+    rng, obstacles, bodies, self_pairs, obstacle_pairs, margin = _scene(100 + seed)
+    model = CollisionModel(
+        obstacles, bodies, self_pairs, obstacle_pairs, margin=margin, resolution=0.03,
+        max_distance=0.2,
+    )  # fmt: skip
+    n = 150
+    poses = np.stack([[_pose(rng, -0.7, 0.7) for _ in bodies] for _ in range(n)])
+    checked = _checked(obstacles, bodies, self_pairs, obstacle_pairs)
+    assert [(a, j) for a, j, _ in checked] == [
+        (int(p[3]), int(p[4]) - (len(obstacles) if p[2] >= 0 else 0)) for p in model._pairs
+    ]
+    D = _pair_distances(obstacles, bodies, checked, poses)
+    sweep = rng.uniform(0.0, 0.1, D.shape) * (rng.random(D.shape) < 0.7)
+    swept = (D - sweep).min(axis=1)
+    for boxes in (True, False):
+        rep = model.check(poses, sweep=sweep, exact_boxes=boxes)
+        np.testing.assert_array_equal(rep.collision, swept < margin)
+        exact = swept < model.exact_band
+        np.testing.assert_allclose(rep.clearance_m[exact], swept[exact], rtol=0, atol=1e-12)
+        err = rep.clearance_m - np.minimum(swept, model.max_distance)
+        assert err.min() >= -1e-9 and err.max() <= model.tolerance
+        # "at least the margin" with an early stop: the verdict is unchanged
+        fast = model.check(poses, sweep=sweep, exact=False, at_least=margin, exact_boxes=boxes)
+        np.testing.assert_array_equal(fast.collision, swept < margin)
+        assert np.all(fast.clearance_m[~fast.collision] >= margin)
+    # zero sweep is no sweep
+    plain = model.check(poses)
+    zero = model.check(poses, sweep=np.zeros_like(D))
+    np.testing.assert_array_equal(plain.clearance_m, zero.clearance_m)
+    with pytest.raises(InputError, match="sweep"):
+        model.check(poses, sweep=-sweep - 1e-3)
+    with pytest.raises(InputError, match="sweep"):
+        model.check(poses, sweep=sweep[:, :1])
+
+
+def test_pair_steps_bound_the_motion_of_every_point() -> None:
+    """pair_steps >= the largest displacement of any point of the source body relative to
+    its target (brute force over the points); equal to it for a pure translation."""
+    rng, obstacles, bodies, self_pairs, obstacle_pairs, margin = _scene(3)
+    model = CollisionModel(obstacles, bodies, self_pairs, obstacle_pairs, margin=margin)
+    checked = _checked(obstacles, bodies, self_pairs, obstacle_pairs)
+    # a smooth random motion: small random turns and shifts per step
+    n = 40
+    poses = np.empty((n, len(bodies), 4, 4))
+    poses[0] = [_pose(rng, -0.5, 0.5) for _ in bodies]
+    for k in range(1, n):
+        for b in range(len(bodies)):
+            step = np.eye(4)
+            step[:3, :3] = Rotation.from_rotvec(rng.normal(0, 0.05, 3)).as_matrix()
+            step[:3, 3] = rng.normal(0, 0.02, 3)
+            poses[k, b] = poses[k - 1, b] @ step
+    S = model.pair_steps(poses)
+    assert S.shape == (n - 1, len(checked))
+    for p, (a, j) in enumerate(model._pairs[:, [0, 2]]):
+        src, tgt = int(a), int(j)
+        X = bodies[src][1].points
+        for k in range(n - 1):
+            M0, M1 = poses[k, src], poses[k + 1, src]
+            if tgt >= 0:
+                M0 = np.linalg.inv(poses[k, tgt]) @ M0
+                M1 = np.linalg.inv(poses[k + 1, tgt]) @ M1
+            true = np.linalg.norm(X @ (M1[:3, :3] - M0[:3, :3]).T + M1[:3, 3] - M0[:3, 3], axis=1)
+            assert true.max() <= S[k, p] + 1e-12
+    # pure translation: the bound is the translation itself
+    moved = poses.copy()
+    moved[1:] = moved[0]
+    moved[1:, :, 0, 3] += 0.01 * np.arange(1, n)[:, None]
+    S = model.pair_steps(moved)
+    obstacle_pairs_idx = model._pairs[:, 2] < 0
+    np.testing.assert_allclose(S[:, obstacle_pairs_idx], 0.01, atol=1e-8)
+    np.testing.assert_allclose(S[:, ~obstacle_pairs_idx], 0.0, atol=1e-8)

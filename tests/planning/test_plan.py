@@ -216,3 +216,116 @@ def test_search_clearance_is_a_lower_bound_of_the_exact_one(cell):
         else:  # a contact: the search stops at the first one, but it does find it
             assert r["clearance"][i] < cell.margin and r["G"][i, 5] > 0
     assert checked >= 5
+
+
+def test_threads_give_the_same_bits(cell, monkeypatch):
+    """A population split over threads is evaluated to the same bits as in one piece."""
+    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
+    rng = np.random.default_rng(5)
+    X = np.vstack([P.seeds(), rng.uniform(P.xl, P.xu, (30, P.n_var))])
+    out = {}
+    for threads in ("1", "2"):
+        monkeypatch.setenv("CLOUDTRAJ_THREADS", threads)
+        out[threads] = P.evaluate(X)
+    for key in ("F", "G", "clearance"):
+        np.testing.assert_array_equal(out["1"][key], out["2"][key])
+
+
+def test_grid_samples_match_the_profile(cell):
+    from cloudtraj.planning._kernels import grid_samples
+
+    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
+    traj = P.decode(P.seeds()).traj
+    K = np.ceil(traj.duration / 0.025).astype(np.int64) + 1
+    offs = np.concatenate([[0], np.cumsum(K)]).astype(np.int64)
+    q, qd, qdd = (np.empty((offs[-1], 6)) for _ in range(3))
+    over = np.empty(len(K))
+    lim = cell.robot.limits
+    grid_samples(traj.coeffs, traj.breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
+    for c in range(len(K)):
+        s = traj[c].sample(np.linspace(0.0, float(traj.duration[c]), K[c]))
+        rows = slice(offs[c], offs[c + 1])
+        for ours, ref in ((q, s.q), (qd, s.qd), (qdd, s.qdd)):
+            np.testing.assert_allclose(ours[rows], ref, rtol=0, atol=1e-9)
+        excess = np.maximum(s.q - lim.upper, lim.lower - s.q) / (lim.upper - lim.lower)
+        assert over[c] == pytest.approx(excess.max(), abs=1e-12)
+
+
+def test_anchor_sweeps_against_a_loop():
+    from cloudtraj.planning._kernels import anchor_sweeps
+
+    rng = np.random.default_rng(2)
+    K = np.array([1, 2, 5, 9, 13])
+    offs = np.concatenate([[0], np.cumsum(K)]).astype(np.int64)
+    M, P, m = int(offs[-1]), 3, 4
+    S = rng.uniform(0, 1, (M - 1, P))
+    sw, swa = np.empty((M, P)), np.empty((M, P))
+    anchor = np.empty(M, dtype=np.int64)
+    anchor_sweeps(S, offs, m, sw, anchor, swa)
+    for c in range(len(K)):
+        e0, k_c = offs[c], K[c]
+        steps = S[e0 : e0 + k_c - 1]
+        anchors = sorted({*range(0, k_c, m), k_c - 1})
+        for k in range(k_c):
+            lo = steps[k - 1] if k > 0 else 0.0
+            hi = steps[k] if k < k_c - 1 else 0.0
+            np.testing.assert_array_equal(sw[e0 + k], 0.5 * np.maximum(lo, hi))
+            near = min(anchors, key=lambda a, k=k: (abs(a - k), a))
+            assert anchor[e0 + k] == e0 + near
+        for a in anchors:
+            mine = [k for k in range(k_c) if anchor[e0 + k] == e0 + a]
+            want = np.max(
+                [sw[e0 + k] + steps[min(a, k) : max(a, k)].sum(axis=0) for k in mine], axis=0
+            )
+            np.testing.assert_allclose(swa[e0 + a], want, rtol=1e-15, atol=0)
+
+
+def test_search_collision_verdict_against_brute_force(cell):
+    """The search's coarse-to-fine, swept collision verdict equals the rule it implements,
+    evaluated by brute force (KD-trees, every sample, every pair): clear iff every pair is
+    at least margin + sweep apart at every sample, the sweep being half the larger of the
+    pair's steps (pair_steps, itself tested against the points' true motion) to the
+    neighbouring samples."""
+    from scipy.spatial import cKDTree
+
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
+    P.dt = 0.05
+    model = cell.collision_model
+    n = cell.robot.n_joints
+    clouds = [cell.link_clouds[k] if k <= n else cell.tool.cloud for k in cell.body_frames]
+    obstacles = [m.cloud.points for m in cell.machines]
+    obstacles.append(cell.link_clouds[0].transform(cell.base).points)
+    trees = [cKDTree(o) for o in obstacles]
+    body_trees = [cKDTree(c.points) for c in clouds]
+    no = len(obstacles)
+    X = P.seeds()
+    r = P.evaluate(X)
+    d = P.decode(X)
+    margin = cell.margin
+    tested = np.isfinite(r["clearance"])  # the others failed a cheap constraint first
+    clear = np.flatnonzero(tested & (r["G"][:, 5] <= 0))[:3]
+    contact = np.flatnonzero(tested & (r["G"][:, 5] > 0))[:2]
+    for i in [*clear, *contact]:
+        traj = d.traj[i]
+        K = int(np.ceil(float(traj.duration) / P.dt)) + 1
+        poses = cell.body_poses(traj.sample(np.linspace(0.0, float(traj.duration), K)).q)
+        steps = model.pair_steps(poses)
+        zero = np.zeros((1, steps.shape[1]))
+        sw = 0.5 * np.maximum(np.vstack([zero, steps]), np.vstack([steps, zero]))
+        ok = True
+        for p, (a_name, b_name) in enumerate(model.checked_pairs):
+            a = model.body_names.index(a_name)
+            for k in range(K):
+                W = clouds[a].points @ poses[k, a, :3, :3].T + poses[k, a, :3, 3]
+                if b_name in model.obstacle_names:
+                    tree = trees[model.obstacle_names.index(b_name)]
+                else:  # self pair: the source in the target body's frame
+                    b = model.body_names.index(b_name)
+                    Tb = poses[k, b]
+                    W = (W - Tb[:3, 3]) @ Tb[:3, :3]
+                    tree = body_trees[b]
+                dist = tree.query(W, distance_upper_bound=margin + sw[k, p] + 1e-9)[0].min()
+                ok &= bool(dist >= margin + sw[k, p])
+        assert ok == (r["G"][i, 5] <= 0), i
+    assert len(clear) >= 2 and len(contact) >= 1
+    assert no == len(model.obstacle_names)

@@ -250,3 +250,16 @@ def test_compiled_nearest_ik_matches_the_numpy_path(robot, rng):
     far[:3, 3] = [6.0, 0, 1]
     qb, okb = robot.ik_nearest_batch(np.stack([T[0], far]), np.zeros(6))
     assert okb.tolist() == [True, False] and np.isnan(qb[1]).all()
+
+
+def test_link_frames_subset_equals_the_full_set():
+    robot = Robot.irb6640()
+    rng = np.random.default_rng(8)
+    q = rng.uniform(robot.limits.lower, robot.limits.upper, (20, 6))
+    base = np.eye(4)
+    base[:3, 3] = (0.3, -0.2, 0.1)
+    full = robot.link_frames(q, base)
+    for which in ([7], [0, 3, 7], [6, 2, 1]):
+        np.testing.assert_array_equal(robot.link_frames(q, base, which=which), full[:, which])
+    with pytest.raises(InputError, match="frame indices"):
+        robot.link_frames(q, which=[8])

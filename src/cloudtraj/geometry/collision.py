@@ -11,10 +11,10 @@ Two phases, both vectorised over configurations in one compiled (numba) kernel:
   (an obstacle in the world frame, or a body used as the second member of a self pair,
   in its own frame) carries a grid of *exact* node distances to its points (nodes
   ``resolution`` apart, covering its box grown by ``max_distance`` and a little more) and
-  its points bucketed per grid cell. Each source body is split into clusters (bounding
-  spheres). For a point or sphere centre ``q`` with nearest node ``g``,
-  ``d(g) - |q - g| <= d(q) <= d(g) + |q - g|`` (distance is 1-Lipschitz), which bounds
-  whole clusters from below and points from above; points that may be closer than
+  its points bucketed per grid cell. Each source body carries a binary tree of bounding
+  spheres, descended nearest child first. For a point or sphere centre ``q`` with nearest
+  node ``g``, ``d(g) - |q - g| <= d(q) <= d(g) + |q - g|`` (distance is 1-Lipschitz),
+  which bounds whole spheres from below and points from above; points that may be closer than
   ``margin + tolerance`` get exact distances from the bucketed points.
 
 Guarantees of :meth:`CollisionModel.check` with ``precise=True`` (``d*`` is the true
@@ -48,7 +48,7 @@ from cloudtraj.geometry.pointcloud import PointCloud
 __all__ = ["CollisionModel", "CollisionReport"]
 
 _EPS = 1e-6  # m, safety on float32 grid values (bounds are loosened by this much)
-_LEAF = 24  # points per body cluster
+_LEAF = 16  # at most this many points per leaf of a body's sphere tree
 _ORTHO_TOL = 1e-6
 
 
@@ -137,24 +137,40 @@ def _index_pairs(items: Any, what: str, n0: int, n1: int) -> list[tuple[int, int
     return out
 
 
-def _clusters(pts: NDArray[np.float64], leaf: int) -> tuple[NDArray[np.int64], list[int]]:
-    """Split points by recursive median cuts; returns the permutation and range bounds."""
-    order: list[NDArray[np.int64]] = []
-    bounds = [0]
-    stack = [np.arange(len(pts))]
+def _sphere_tree(
+    pts: NDArray[np.float64], leaf: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+    """Binary tree of bounding spheres over a point set, by recursive median cuts along the
+    longest box side.
+
+    Returns the permutation of the points (each node's points are contiguous), the node
+    spheres (m, 4) = (centre, radius), and the node table (m, 4) int64 =
+    (first point, end point, left child, right child), children -1 at leaves (at most
+    ``leaf`` points). Node 0 is the root; a radius bounds the distance from its centre to
+    every point of the node (rounded up).
+    """
+    order = np.arange(len(pts))
+    spheres: list[tuple[float, float, float, float]] = []
+    table: list[list[int]] = []
+    stack = [(0, len(pts), -1, 0)]  # (lo, hi, parent, side)
     while stack:
-        idx = stack.pop()
-        if len(idx) <= leaf:
-            order.append(idx)
-            bounds.append(bounds[-1] + len(idx))
-            continue
+        lo, hi, parent, side = stack.pop()
+        node = len(table)
+        if parent >= 0:
+            table[parent][2 + side] = node
+        idx = order[lo:hi]
         sub = pts[idx]
-        axis = int(np.argmax(sub.max(axis=0) - sub.min(axis=0)))
-        srt = idx[np.argsort(sub[:, axis], kind="stable")]
-        mid = len(srt) // 2
-        stack.append(srt[mid:])
-        stack.append(srt[:mid])
-    return np.concatenate(order), bounds
+        c = 0.5 * (sub.min(axis=0) + sub.max(axis=0))
+        r = float(np.sqrt(((sub - c) ** 2).sum(axis=1).max())) * (1 + 1e-9) + 1e-9
+        spheres.append((float(c[0]), float(c[1]), float(c[2]), r))
+        table.append([lo, hi, -1, -1])
+        if hi - lo > leaf:
+            axis = int(np.argmax(sub.max(axis=0) - sub.min(axis=0)))
+            order[lo:hi] = idx[np.argsort(sub[:, axis], kind="stable")]
+            mid = lo + (hi - lo) // 2
+            stack.append((mid, hi, node, 1))
+            stack.append((lo, mid, node, 0))
+    return order, np.array(spheres).reshape(-1, 4), np.array(table, dtype=np.int64).reshape(-1, 4)
 
 
 class _Target:
@@ -266,6 +282,10 @@ class CollisionModel:
         hulls = [c.convex_hull_vertices() for _, c in bods]
         self._hull = np.ascontiguousarray(np.concatenate(hulls))
         self._hull_off = np.cumsum([0] + [len(v) for v in hulls]).astype(np.int64)
+        lo_hi = np.stack([c.bounds for _, c in bods])  # (nb, 2, 3) in the body frames
+        self._local_box = np.ascontiguousarray(
+            np.stack([0.5 * (lo_hi[:, 0] + lo_hi[:, 1]), 0.5 * (lo_hi[:, 1] - lo_hi[:, 0])], 1)
+        )  # (nb, [centre, half extent], 3)
         self._obs_box = (
             np.stack([c.bounds for _, c in obs]) if no else np.zeros((0, 2, 3))
         ).astype(np.float64)
@@ -297,40 +317,28 @@ class CollisionModel:
         self._t_poff = np.cumsum([0] + [len(t.points) for t in targets]).astype(np.int64)
         self._tpts = np.concatenate([t.points for t in targets]) if nt else np.zeros((0, 3))
 
-        # --- sources: clusters of every body
+        # --- sources: a sphere tree over the points of every source body
         src_bodies = sorted({int(p[0]) for p in pairs})
         pts_all: list[NDArray[np.float64]] = []
-        cl_lo: list[int] = []
-        cl_hi: list[int] = []
-        cl_c: list[NDArray[np.float64]] = []
-        cl_r: list[float] = []
-        cl_rep: list[NDArray[np.float64]] = []
-        cl_off = [0] * (nb + 1)
-        base = 0
-        for b in range(nb):
-            if b in src_bodies:
-                P = bods[b][1].points
-                perm, bnd = _clusters(P, _LEAF)
-                Q = P[perm]
-                pts_all.append(Q)
-                for s, e in zip(bnd[:-1], bnd[1:], strict=True):
-                    blk = Q[s:e]
-                    c = blk.mean(axis=0)
-                    dist = np.linalg.norm(blk - c, axis=1)
-                    cl_c.append(c)
-                    cl_r.append(float(dist.max()) * (1 + 1e-5) + 1e-9)
-                    cl_rep.append(blk[int(np.argmin(dist))])
-                    cl_lo.append(base + s)
-                    cl_hi.append(base + e)
-                base += len(Q)
-            cl_off[b + 1] = len(cl_c)
+        spheres: list[NDArray[np.float64]] = []
+        tables: list[NDArray[np.int64]] = []
+        root = np.full(nb, -1, dtype=np.int64)
+        n_pts = n_nodes = 0
+        for b in src_bodies:
+            perm, sph, tab = _sphere_tree(bods[b][1].points, _LEAF)
+            pts_all.append(bods[b][1].points[perm])
+            tab = tab.copy()
+            tab[:, :2] += n_pts
+            tab[:, 2:] = np.where(tab[:, 2:] >= 0, tab[:, 2:] + n_nodes, -1)
+            spheres.append(sph)
+            tables.append(tab)
+            root[b] = n_nodes
+            n_pts += len(perm)
+            n_nodes += len(tab)
         self._spts = np.concatenate(pts_all) if pts_all else np.zeros((0, 3))
-        self._cl_c = np.array(cl_c).reshape(-1, 3)
-        self._cl_r = np.array(cl_r, dtype=np.float64)
-        self._cl_rep = np.array(cl_rep).reshape(-1, 3)
-        self._cl_lo = np.array(cl_lo, dtype=np.int64)
-        self._cl_hi = np.array(cl_hi, dtype=np.int64)
-        self._cl_off = np.array(cl_off, dtype=np.int64)
+        self._nd_sph = np.concatenate(spheres) if spheres else np.zeros((0, 4))
+        self._nd_tab = np.concatenate(tables) if tables else np.zeros((0, 4), np.int64)
+        self._root = root
 
     # ----------------------------------------------------------------- queries
     @property
@@ -354,12 +362,70 @@ class CollisionModel:
             out.append((self.body_names[a], other))
         return out
 
+    def _poses(self, poses: ArrayLike) -> NDArray[np.float64]:
+        """Validated, C-contiguous (N, B, 4, 4) poses."""
+        try:
+            T = np.asarray(poses, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise InputError("poses must be a numeric (N, B, 4, 4) array") from exc
+        if T.ndim == 3:
+            T = T[None]
+        nb = self.n_bodies
+        if T.ndim != 4 or T.shape[1:] != (nb, 4, 4):
+            raise InputError(f"poses must have shape (N, {nb}, 4, 4), got {T.shape}")
+        T = np.ascontiguousarray(T)
+        bad = _first_bad_pose(T, _ORTHO_TOL)
+        if bad >= 0:
+            i, b = divmod(int(bad), nb)
+            raise InputError(
+                "poses must be finite rigid transforms (orthonormal rotation, last row "
+                f"[0, 0, 0, 1]); configuration {i}, body {b} is not",
+                field=f"poses[{i}][{b}]",
+            )
+        return T
+
+    def pair_steps(self, poses: ArrayLike, validate: bool = True) -> NDArray[np.float64]:
+        """How far each checked pair's bodies move relative to each other between
+        consecutive configurations.
+
+        Parameters
+        ----------
+        poses : (N, B, 4, 4) array_like of float
+            As in :meth:`check`, consecutive along a motion.
+        validate : bool
+            As in :meth:`check`.
+
+        Returns
+        -------
+        (N - 1, P) float, m
+            For step k and checked pair p (source body a, target b; :attr:`checked_pairs`
+            order): an upper bound of ``|M_{k+1} x - M_k x|`` over the points x of a, where
+            M is a's pose in b's frame (the world frame for an obstacle). It is
+            ``|M_{k+1} c - M_k c| + r * ||R_{k+1} - R_k||_2`` with (c, r) a sphere around
+            a's points (the root of its sphere tree); the norm is ``2 sin(theta / 2)`` for
+            the relative turn theta, computed as the Frobenius norm over sqrt(2).
+            Half of a step, as ``sweep`` of :meth:`check` at both of its ends, keeps a
+            point moving along the chord between its two positions clear (distance is
+            1-Lipschitz); for a curved motion the chord is an approximation that improves
+            as the steps shrink.
+        """
+        T = self._poses(poses) if validate else np.ascontiguousarray(poses, dtype=np.float64)
+        # one motion per distinct (source, target) couple; obstacle pairs share their body's
+        keys, which = np.unique(self._pairs[:, [0, 2]], axis=0, return_inverse=True)
+        out = np.zeros((max(T.shape[0] - 1, 0), len(keys)))
+        if len(out) and len(keys):
+            _pair_steps(T, np.ascontiguousarray(keys), self._nd_sph, self._root, out)
+        return out[:, which.ravel()]
+
     def check(
         self,
         poses: ArrayLike,
         precise: bool = True,
         exact: bool = True,
         at_least: ArrayLike | None = None,
+        sweep: ArrayLike | None = None,
+        validate: bool = True,
+        exact_boxes: bool = True,
     ) -> CollisionReport:
         """Check N configurations.
 
@@ -381,29 +447,27 @@ class CollisionModel:
             needed: clusters and points provably farther are skipped. ``clearance_m`` stays
             exact (as documented) where it is below ``at_least``; elsewhere it is an upper
             bound that is >= ``at_least``. ``collision`` is unchanged.
+        sweep : (N, P) float >= 0, m, optional
+            Per configuration and checked pair (in :attr:`checked_pairs` order), a distance
+            subtracted from that pair's distance: every quantity of the report then refers
+            to the *swept* distance ``min over pairs of (d_p - sweep_p)`` instead of ``d*``
+            (``collision`` is ``swept < margin``, the boxes of eq. 6.6 grow by
+            ``margin + sweep_p``). With :meth:`pair_steps` it makes one check of a sample
+            valid for the motion around it. Default 0.
+        validate : bool
+            With False, ``poses`` are taken as rigid transforms without the test (for
+            poses straight from ``Robot.link_frames``; the caller vouches for them).
+        exact_boxes : bool
+            With False (``precise=True`` only), the broad phase bounds each body by the
+            world box of its box in its own frame instead of its exact world box: a
+            superset, so nothing but ``aabb_collision`` changes (it then reports that
+            looser test, True wherever eq. 6.6 is), at a fraction of the cost.
 
         Returns
         -------
         CollisionReport
         """
-        try:
-            T = np.asarray(poses, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError("poses must be a numeric (N, B, 4, 4) array") from exc
-        if T.ndim == 3:
-            T = T[None]
-        nb = self.n_bodies
-        if T.ndim != 4 or T.shape[1:] != (nb, 4, 4):
-            raise InputError(f"poses must have shape (N, {nb}, 4, 4), got {T.shape}")
-        T = np.ascontiguousarray(T)
-        bad = _first_bad_pose(T, _ORTHO_TOL)
-        if bad >= 0:
-            i, b = divmod(int(bad), nb)
-            raise InputError(
-                "poses must be finite rigid transforms (orthonormal rotation, last row "
-                f"[0, 0, 0, 1]); configuration {i}, body {b} is not",
-                field=f"poses[{i}][{b}]",
-            )
+        T = self._poses(poses) if validate else np.ascontiguousarray(poses, dtype=np.float64)
         n = T.shape[0]
         if at_least is None:
             query = np.full(n, np.inf)
@@ -411,6 +475,20 @@ class CollisionModel:
             query = np.ascontiguousarray(np.broadcast_to(np.asarray(at_least, float), (n,)))
             if np.any(~(query >= self.margin)):
                 raise InputError("at_least must be >= the margin everywhere", field="at_least")
+        boxes = bool(exact_boxes) or not precise
+        npair = len(self._pairs)
+        if sweep is None:
+            sw, sw_row = np.zeros((1, max(npair, 1))), 0
+        else:
+            sw = np.ascontiguousarray(np.asarray(sweep, dtype=np.float64))
+            if sw.shape != (n, npair):
+                raise InputError(
+                    f"sweep must have shape (N, n_pairs) = ({n}, {npair}), got {sw.shape}",
+                    field="sweep",
+                )
+            if not np.all(sw >= 0) or not np.all(np.isfinite(sw)):
+                raise InputError("sweep must be finite and >= 0 (m)", field="sweep")
+            sw_row = 1
         coll = np.zeros(n, dtype=np.bool_)
         aabb = np.zeros(n, dtype=np.bool_)
         clear = np.full(n, np.inf)
@@ -422,8 +500,7 @@ class CollisionModel:
                 self.max_distance,
                 self._t_origin, self._t_dims, self._t_box, self._t_goff, self._grid,
                 self._t_soff, self._start, self._t_poff, self._tpts,
-                self._spts, self._cl_c, self._cl_r, self._cl_rep, self._cl_lo, self._cl_hi,
-                self._cl_off,
+                self._spts, self._nd_sph, self._nd_tab, self._root,
             )  # fmt: skip
             threads = _threads()
             if threads > 1 and n >= 4096:
@@ -438,6 +515,10 @@ class CollisionModel:
                             _kernel,
                             T[a:b],
                             query[a:b],
+                            sw[a:b] if sw_row else sw,
+                            sw_row,
+                            boxes,
+                            self._local_box,
                             *args,
                             coll[a:b],
                             aabb[a:b],
@@ -449,7 +530,9 @@ class CollisionModel:
                     for f in futs:
                         f.result()
             else:
-                _kernel(T, query, *args, coll, aabb, clear, pair)
+                _kernel(
+                    T, query, sw, sw_row, boxes, self._local_box, *args, coll, aabb, clear, pair
+                )
         for arr in (coll, aabb, clear, pair):
             arr.setflags(write=False)
         return CollisionReport(
@@ -519,6 +602,54 @@ def _first_bad_pose(T: NDArray[np.float64], tol: float) -> int:  # pragma: no co
     return -1
 
 
+@numba.njit(cache=True, nogil=True)
+def _pair_steps(T, keys, nd_sph, root, out):  # pragma: no cover - compiled
+    n = T.shape[0]
+    nk = keys.shape[0]
+    R = np.empty((2, nk, 3, 3))  # the source's pose in the target frame, at k - 1 and k
+    tt = np.empty((2, nk, 3))
+    for k in range(n):
+        cur = k & 1
+        for p in range(nk):
+            s = keys[p, 0]
+            tb = keys[p, 1]
+            if tb < 0:
+                for a in range(3):
+                    for b in range(3):
+                        R[cur, p, a, b] = T[k, s, a, b]
+                    tt[cur, p, a] = T[k, s, a, 3]
+            else:
+                for a in range(3):
+                    for b in range(3):
+                        R[cur, p, a, b] = (
+                            T[k, tb, 0, a] * T[k, s, 0, b]
+                            + T[k, tb, 1, a] * T[k, s, 1, b]
+                            + T[k, tb, 2, a] * T[k, s, 2, b]
+                        )
+                    tt[cur, p, a] = (
+                        T[k, tb, 0, a] * (T[k, s, 0, 3] - T[k, tb, 0, 3])
+                        + T[k, tb, 1, a] * (T[k, s, 1, 3] - T[k, tb, 1, 3])
+                        + T[k, tb, 2, a] * (T[k, s, 2, 3] - T[k, tb, 2, 3])
+                    )
+            if k == 0:
+                continue
+            prev = 1 - cur
+            nd = root[s]
+            cx, cy, cz, r = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2], nd_sph[nd, 3]
+            # ||R1 - R0||_2 = ||R1 - R0||_F / sqrt(2) for rotations (accurate for small
+            # turns, unlike the trace form)
+            f2 = 0.0
+            d2 = 0.0
+            for a in range(3):
+                e0 = R[cur, p, a, 0] - R[prev, p, a, 0]
+                e1 = R[cur, p, a, 1] - R[prev, p, a, 1]
+                e2 = R[cur, p, a, 2] - R[prev, p, a, 2]
+                f2 += e0 * e0 + e1 * e1 + e2 * e2
+                e = e0 * cx + e1 * cy + e2 * cz + (tt[cur, p, a] - tt[prev, p, a])
+                d2 += e * e
+            out[k - 1, p] = math.sqrt(d2) + r * math.sqrt(0.5 * f2) + 1e-9
+
+
 @numba.njit(cache=True, inline="always")
 def _bounds_at(
     qx: float,
@@ -531,8 +662,12 @@ def _bounds_at(
     goff: NDArray[np.int64],
     grid: NDArray[np.float32],
     h: float,
+    gcap: float,
 ) -> tuple[float, float]:  # pragma: no cover - compiled
-    """Lower and upper bound of the distance from q to target t's points (target frame)."""
+    """Lower and upper bound of the distance from q to target t's points (target frame).
+
+    Grid values are capped at the padding; a node at (or near) the cap gives no upper
+    bound (inf), since its true distance may be anything above."""
     gx = max(box[t, 0, 0] - qx, qx - box[t, 1, 0], 0.0)
     gy = max(box[t, 0, 1] - qy, qy - box[t, 1, 1], 0.0)
     gz = max(box[t, 0, 2] - qz, qz - box[t, 1, 2], 0.0)
@@ -551,7 +686,30 @@ def _bounds_at(
     ez = qz - (origin[t, 2] + iz * h)
     e = math.sqrt(ex * ex + ey * ey + ez * ez)
     lb = max(dg - e - 1e-6, boxd)
-    return lb, dg + e + 1e-6
+    return lb, (dg + e + 1e-6) if dg < gcap else np.inf
+
+
+@numba.njit(cache=True, inline="always")
+def _node_lb(
+    nd: int,
+    R: NDArray[np.float64],
+    tv: NDArray[np.float64],
+    t: int,
+    nd_sph: NDArray[np.float64],
+    origin: NDArray[np.float64],
+    dims: NDArray[np.int64],
+    box: NDArray[np.float64],
+    goff: NDArray[np.int64],
+    grid: NDArray[np.float32],
+    h: float,
+) -> float:  # pragma: no cover - compiled
+    """Lower bound of the distance from tree node nd's points (moved by R, tv) to target t."""
+    cx, cy, cz = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2]
+    x = R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + tv[0]
+    y = R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + tv[1]
+    z = R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + tv[2]
+    lb, _ = _bounds_at(x, y, z, t, origin, dims, box, goff, grid, h, np.inf)
+    return lb - nd_sph[nd, 3]
 
 
 @numba.njit(cache=True)
@@ -601,9 +759,10 @@ def _nearest_within(
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(
-    T, query, precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
+    T, query, sweep, sw_row, exact_boxes, local_box,
+    precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
     t_origin, t_dims, t_box, t_goff, grid, t_soff, start, t_poff, tpts,
-    spts, cl_c, cl_r, cl_rep, cl_lo, cl_hi, cl_off,
+    spts, nd_sph, nd_tab, root,
     out_coll, out_aabb, out_clear, out_pair,
 ):  # pragma: no cover - compiled  # fmt: skip
     n, nb = T.shape[0], T.shape[1]
@@ -611,16 +770,28 @@ def _kernel(
     blo = np.empty((nb, 3))
     bhi = np.empty((nb, 3))
     pdist = np.empty(npair)
-    max_cl = 0
-    for b in range(nb):
-        max_cl = max(max_cl, cl_off[b + 1] - cl_off[b])
-    lbk = np.empty(max(max_cl, 1))
+    order = np.empty(npair, np.int64)
+    # grid values are min(distance, pad) stored as float32 (see CollisionModel.__init__)
+    gcap = (max(maxd, band) + 2 * h) * (1.0 - 1e-6)
+    stk = np.empty(128, np.int64)  # tree depth is about log2(points / leaf) + 1
+    stk_lb = np.empty(128)
     R = np.empty((3, 3))
     tv = np.empty(3)
     for i in range(n):
-        # ---- broad phase: world boxes of every body from its hull vertices
+        # ---- broad phase: world boxes of every body from its hull vertices (exact, eq.
+        # 6.6), or from its box in its own frame (a superset, 8 times cheaper or more)
         for b in range(nb):
             M = T[i, b]
+            if not exact_boxes:
+                for a in range(3):
+                    cw = M[a, 3]
+                    ew = 0.0
+                    for k in range(3):
+                        cw += M[a, k] * local_box[b, 0, k]
+                        ew += abs(M[a, k]) * local_box[b, 1, k]
+                    blo[b, a] = cw - ew
+                    bhi[b, a] = cw + ew
+                continue
             for a in range(3):
                 r0, r1, r2 = M[a, 0], M[a, 1], M[a, 2]
                 lo = np.inf
@@ -637,6 +808,8 @@ def _kernel(
         for p in range(npair):
             s = pairs[p, 0]
             tb = pairs[p, 2]
+            sw = sweep[i * sw_row, p]
+            grow = margin + sw
             ov = True
             d2 = 0.0
             for a in range(3):
@@ -646,11 +819,11 @@ def _kernel(
                 else:
                     olo = blo[tb, a]
                     ohi = bhi[tb, a]
-                if not (olo - margin <= bhi[s, a] and ohi + margin >= blo[s, a]):
+                if not (olo - grow <= bhi[s, a] and ohi + grow >= blo[s, a]):
                     ov = False
                 g = max(olo - bhi[s, a], blo[s, a] - ohi, 0.0)
                 d2 += g * g
-            pdist[p] = math.sqrt(d2)
+            pdist[p] = math.sqrt(d2) - sw
             if ov:
                 any_aabb = True
             if pdist[p] < best_box:
@@ -664,10 +837,20 @@ def _kernel(
             out_pair[i, 1] = pairs[best_box_p, 4]
             continue
         # ---- precise phase: branch and bound over pairs in order of box distance
-        order = np.argsort(pdist)
+        # only pairs that the first threshold admits, sorted by insertion (few of them)
+        thr0 = min(max(band, maxd - tol), query[i])
+        m_ord = 0
+        for p in range(npair):
+            if pdist[p] - 1e-9 < thr0:
+                j = m_ord
+                while j > 0 and pdist[order[j - 1]] > pdist[p]:
+                    order[j] = order[j - 1]
+                    j -= 1
+                order[j] = p
+                m_ord += 1
         c = np.inf
         cp = -1
-        for oi in range(npair):
+        for oi in range(m_ord):
             if early and c < margin:
                 break
             p = order[oi]
@@ -681,6 +864,7 @@ def _kernel(
             s = pairs[p, 0]
             t = pairs[p, 1]
             tb = pairs[p, 2]
+            sw = sweep[i * sw_row, p]
             # transform source body frame -> target frame
             Ms = T[i, s]
             if tb < 0:
@@ -698,49 +882,64 @@ def _kernel(
                         + Mt[1, r] * (Ms[1, 3] - Mt[1, 3])
                         + Mt[2, r] * (Ms[2, 3] - Mt[2, 3])
                     )
-            k0 = cl_off[s]
-            k1 = cl_off[s + 1]
-            # pass 1: cluster lower bounds, representative-point upper bounds
-            for k in range(k0, k1):
-                x = R[0, 0] * cl_c[k, 0] + R[0, 1] * cl_c[k, 1] + R[0, 2] * cl_c[k, 2] + tv[0]
-                y = R[1, 0] * cl_c[k, 0] + R[1, 1] * cl_c[k, 1] + R[1, 2] * cl_c[k, 2] + tv[1]
-                z = R[2, 0] * cl_c[k, 0] + R[2, 1] * cl_c[k, 1] + R[2, 2] * cl_c[k, 2] + tv[2]
-                lb, _ = _bounds_at(x, y, z, t, t_origin, t_dims, t_box, t_goff, grid, h)
-                lbk[k - k0] = lb - cl_r[k]
-                x = R[0, 0] * cl_rep[k, 0] + R[0, 1] * cl_rep[k, 1] + R[0, 2] * cl_rep[k, 2]
-                y = R[1, 0] * cl_rep[k, 0] + R[1, 1] * cl_rep[k, 1] + R[1, 2] * cl_rep[k, 2]
-                z = R[2, 0] * cl_rep[k, 0] + R[2, 1] * cl_rep[k, 1] + R[2, 2] * cl_rep[k, 2]
-                _, ub = _bounds_at(
-                    x + tv[0], y + tv[1], z + tv[2], t, t_origin, t_dims, t_box, t_goff, grid, h
-                )
-                if ub < c:
-                    c = ub
-                    cp = p
-            # pass 2: points of clusters that may hold the minimum
-            for k in range(k0, k1):
+            # best-first descent of the source body's sphere tree: a node whose lower bound
+            # is at least the current threshold is skipped; leaves check their points
+            nd = root[s]
+            stk[0] = nd
+            stk_lb[0] = (
+                _node_lb(nd, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h) - sw
+            )
+            top = 1
+            while top > 0:
                 if early and c < margin:
                     break
+                top -= 1
+                nd = stk[top]
                 if c < band:
                     thr = c
                 else:
                     thr = max(band, min(c, maxd) - tol)
                 thr = min(thr, query[i])
-                if lbk[k - k0] >= thr:
+                if stk_lb[top] >= thr:
                     continue
-                for j in range(cl_lo[k], cl_hi[k]):
+                left = nd_tab[nd, 2]
+                if left >= 0:
+                    right = nd_tab[nd, 3]
+                    lb_l = (
+                        _node_lb(left, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h)
+                        - sw
+                    )
+                    lb_r = (
+                        _node_lb(right, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h)
+                        - sw
+                    )
+                    # the nearer child is popped first
+                    if lb_l <= lb_r:
+                        stk[top], stk_lb[top] = right, lb_r
+                        stk[top + 1], stk_lb[top + 1] = left, lb_l
+                    else:
+                        stk[top], stk_lb[top] = left, lb_l
+                        stk[top + 1], stk_lb[top + 1] = right, lb_r
+                    top += 2
+                    continue
+                for j in range(nd_tab[nd, 0], nd_tab[nd, 1]):
                     px, py, pz = spts[j, 0], spts[j, 1], spts[j, 2]
                     x = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + tv[0]
                     y = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + tv[1]
                     z = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + tv[2]
-                    lb, ub = _bounds_at(x, y, z, t, t_origin, t_dims, t_box, t_goff, grid, h)
-                    if ub < c:
-                        c = ub
+                    lb, ub = _bounds_at(x, y, z, t, t_origin, t_dims, t_box, t_goff, grid, h, gcap)
+                    if ub - sw < c:
+                        c = ub - sw
                         cp = p
                     rad = min(band, c, query[i])
-                    if lb < rad:
-                        d = _nearest_within(
-                            x, y, z, rad, t, t_origin, t_dims, h, t_soff, start, t_poff, tpts
-                        )
+                    if lb - sw < rad:
+                        d = (
+                            _nearest_within(
+                                x, y, z, rad + sw, t, t_origin, t_dims, h, t_soff, start, t_poff,
+                                tpts,
+                            )
+                            - sw
+                        )  # fmt: skip
                         if d < c:
                             c = d
                             cp = p

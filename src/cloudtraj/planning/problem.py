@@ -21,7 +21,10 @@ Constraints (pymoo's rule: g > 0 is violated), each a normalized violation:
 1. position bounds, on samples: max over joints and time of the excess over the bound / span;
 2. velocity (eq. 6.3), exact peak / limit - 1;  3. acceleration (eq. 6.4), exact;
 4. torque (eq. 6.5), on samples, through inverse dynamics with the tool and payload;
-5. collision (eq. 6.6 and the precise phase): (margin + sweep - clearance) / margin_scale.
+5. collision (eq. 6.6 and the precise phase, swept between samples; see ``_collision``):
+   the fraction of samples in contact plus the missing swept clearance / 0.05 m.
+
+The dense 1 ms check of :mod:`cloudtraj.planning.verify` decides on the returned plan.
 """
 
 from __future__ import annotations
@@ -81,8 +84,21 @@ class Decoded:
     traj: PiecewisePolynomial
 
 
+_POOLS: dict[int, Any] = {}
+
+
+def _pool(n: int) -> Any:
+    """A process-wide thread pool of n workers (created on first use)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="cloudtraj-eval")
+    return _POOLS[n]
+
+
 class PlanProblem:
     COARSE = 4
+    MIN_CHUNK = 8
     """Decode and evaluate candidate trajectories for one transfer.
 
     ``COARSE``: the stride of the coarse collision pass (see :meth:`evaluate`).
@@ -214,11 +230,33 @@ class PlanProblem:
         return self.alpha * self.n * time + (1.0 - self.alpha) * jerk
 
     def evaluate(self, X: Array) -> dict[str, Array]:
-        """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var)."""
+        """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var).
+
+        Candidates are independent (each has its own sample grid), so a population of at
+        least ``2 * MIN_CHUNK`` is split into contiguous chunks evaluated on up to
+        :func:`~cloudtraj.geometry.collision.threads` threads (the compiled kernels release
+        the GIL); the result is the same to the bit as one call.
+        """
+        from cloudtraj.geometry.collision import _threads
+
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        pop = len(X)
+        self.evaluations += pop
+        nt = min(_threads(), pop // self.MIN_CHUNK)
+        if nt <= 1:
+            return self._evaluate(X)
+        cuts = np.linspace(0, pop, nt + 1).astype(np.int64)
+        chunks = [X[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+        parts = list(_pool(nt).map(self._evaluate, chunks))
+        return {k: np.concatenate([r[k] for r in parts]) for k in parts[0]}
+
+    def _evaluate(self, X: Array) -> dict[str, Array]:
+        from cloudtraj.planning._kernels import grid_samples
+
         d = self.decode(X)
         pop = len(d.w)
-        self.evaluations += pop
         time, jerk = self.objective_terms(d.traj)
+        F = self.objective(time, jerk)
         lim = self.robot.limits
         G = np.zeros((pop, self.n_constr))
         G[:, 0] = (~d.reach_ok).sum(axis=1).astype(float)
@@ -226,107 +264,102 @@ class PlanProblem:
         G[:, 2] = np.max(pk.qd / lim.velocity, axis=-1) - 1.0
         G[:, 3] = np.max(pk.qdd / lim.acceleration, axis=-1) - 1.0
         # Each candidate is sampled on its own grid of step <= dt (K_i samples, so that its
-        # constraints do not depend on the other candidates of the batch), padded to the
-        # batch's longest grid by repeating its last sample; padding is never checked.
-        T = d.traj.duration
-        Ki = np.ceil(T / self.dt).astype(np.int64) + 1
-        Kmax = int(Ki.max())
-        k = np.arange(Kmax)
-        valid = k[None, :] < Ki[:, None]  # (pop, Kmax)
-        t = np.minimum(k[None, :], Ki[:, None] - 1) * (T / (Ki - 1))[:, None]
-        s = d.traj.sample(t)
-        over = np.maximum(s.q - lim.upper, lim.lower - s.q) / self._span
-        G[:, 1] = over.max(axis=(1, 2))
-        rows, cols = np.nonzero(valid)
-        tau = self.robot.inverse_dynamics(s.q[rows, cols], s.qd[rows, cols], s.qdd[rows, cols])
-        ratio = np.zeros((pop, Kmax))
-        ratio[rows, cols] = (np.abs(tau) / lim.torque).max(axis=1)
-        G[:, 4] = ratio.max(axis=1) - 1.0
+        # constraints do not depend on the other candidates of the batch), the candidates'
+        # samples stored one after the other.
+        K = np.ceil(d.traj.duration / self.dt).astype(np.int64) + 1
+        offs = np.zeros(pop + 1, dtype=np.int64)
+        np.cumsum(K, out=offs[1:])
+        q, qd, qdd = (np.empty((int(offs[-1]), self.n)) for _ in range(3))
+        over = np.empty(pop)
+        traj = d.traj
+        grid_samples(
+            np.ascontiguousarray(traj.coeffs), np.ascontiguousarray(traj.breaks), K, offs,
+            lim.lower, lim.upper, q, qd, qdd, over,
+        )  # fmt: skip
+        G[:, 1] = over
+        tau = self.robot.inverse_dynamics(q, qd, qdd)
+        G[:, 4] = np.maximum.reduceat((np.abs(tau) / lim.torque).max(axis=1), offs[:-1]) - 1.0
+        clear = np.full(pop, np.nan)
         if not self.collision:
             G[:, 5] = -1.0
-            F = self.objective(time, jerk)
-            return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": np.full(pop, np.nan)}
+            return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": clear}
         # Cheap constraints first: a candidate already out of reach or beyond the velocity or
         # acceleration limits skips the collision test and gets a fixed collision violation
         # of 1 (its other violations still rank it among the infeasible).
         todo = np.ones(pop, dtype=bool)
         if self.cheap_first:
             todo = (G[:, 0] <= 0) & (G[:, 2] <= 0) & (G[:, 3] <= 0)
-        clear = np.full(pop, np.nan)
         G[:, 5] = 1.0
-        sel = valid & todo[:, None]
-        if sel.any():
-            r_i, c_i = np.nonzero(sel)
-            frames = self.robot.link_frames(s.q[r_i, c_i], self.cell.base)
-            # Between two samples a body point moves at most about the TCP's displacement (the
-            # tool is the farthest body from the base); half of it is added to the margin so
-            # that a contact between samples is not missed. The dense 1 ms check decides.
-            tcp = np.full((pop, Kmax, 3), np.nan)
-            tcp[r_i, c_i] = (frames[:, -1] @ self.cell.tool.tcp)[:, :3, 3]
-            step = np.linalg.norm(np.diff(tcp, axis=1), axis=-1)
-            sweep = np.max(np.where(np.isnan(step), 0.0, step), axis=1) * 0.5
-            need = self.cell.margin + sweep
-            # Feasibility needs every sample at least `need` away; above that the exact
-            # clearance does not change the ranking (feasible candidates compete on F alone).
-            # Coarse to fine: every COARSE-th sample is checked first; a fine sample whose
-            # TCP path distance D to its coarse neighbour leaves that neighbour's proven
-            # clearance (a lower bound, see `lower`) minus D >= need is certified without a
-            # check (the TCP displacement bounds the bodies' as above); only the others are
-            # checked.
-            m = self.COARSE
-            cum = np.zeros((pop, Kmax))
-            cum[:, 1:] = np.cumsum(np.where(np.isnan(step), 0.0, step), axis=1)
-            j = np.minimum(np.round(k / m).astype(np.int64) * m, Kmax - 1)  # coarse neighbour
-            j = np.minimum(j[None, :], Ki[:, None] - 1)  # (pop, Kmax)
-            D = np.abs(cum - np.take_along_axis(cum, j, axis=1))
-            coarse = sel & (((k % m) == 0)[None, :] | (k[None, :] == Ki[:, None] - 1))
-            Dmax = np.zeros((pop, Kmax))
-            np.maximum.at(Dmax, (np.nonzero(sel)[0], j[sel]), D[sel])
-            pos = np.full((pop, Kmax), -1, dtype=np.int64)
-            pos[r_i, c_i] = np.arange(len(r_i))
-            cl = np.full((pop, Kmax), np.inf)
-            hit = np.zeros((pop, Kmax), dtype=bool)
-            model = self.cell.collision_model
-            band, tol = model.exact_band, model.tolerance
+        if todo.any():
+            q_c = q if todo.all() else q[np.repeat(todo, K)]
+            clear[todo], G[todo, 5] = self._collision(q_c, K[todo])
+        return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": clear}
 
-            def lower(c: Array, q: Array) -> Array:
-                # A proven lower bound of the true clearance from a query's answer: exact
-                # below the model's exact band; above it the truth is at least the band, and
-                # at least min(q, c - tol) (c is an upper bound within tol).
-                return np.where(c < band, c, np.maximum(band, np.minimum(q, c - tol)))
+    def _collision(self, q: Array, K: NDArray[np.int64]) -> tuple[Array, Array]:
+        """Swept clearance and violation (each (C,)) of C candidates whose samples q
+        (sum K, n) are stored one candidate after the other.
 
-            rc, cc = np.nonzero(coarse)
-            fr = frames[pos[rc, cc]]
-            q_c = need[rc] + Dmax[rc, cc]
-            rep = self.cell.check_frames(fr, precise=self.precise, exact=False, at_least=q_c)
-            cl[rc, cc] = lower(rep.clearance_m, q_c)
-            hit[rc, cc] = rep.collision
-            bound = np.take_along_axis(cl, j, axis=1) - D
-            rest = sel & ~coarse & ~(bound >= need[:, None])
-            rf, cf = np.nonzero(rest)
-            if len(rf):
-                rep = self.cell.check_frames(
-                    frames[pos[rf, cf]], precise=self.precise, exact=False, at_least=need[rf]
-                )
-                cl[rf, cf] = lower(rep.clearance_m, need[rf])
-                hit[rf, cf] = rep.collision
-            certified = sel & ~coarse & ~rest
-            cl[certified] = bound[certified]
-            idx = np.flatnonzero(todo)
-            cmin = cl[idx].min(axis=1)
-            clear[idx] = cmin
-            # violation: the fraction of samples in contact, plus the missing clearance
-            frac = hit[idx].sum(axis=1) / Ki[idx]
-            G[idx, 5] = frac + (need[idx] - cmin) / 0.05
-            G[idx, 5] = np.where(frac > 0, np.maximum(G[idx, 5], 1e-3), G[idx, 5])
-        F = self.objective(time, jerk)
-        return {
-            "F": F,
-            "G": G,
-            "time": time,
-            "jerk": jerk,
-            "clearance": clear,
-        }
+        A sample is clear when every checked pair is at least ``margin + sw_p`` apart, with
+        ``sw_p`` half the larger of the pair's relative displacements (``pair_steps``) to
+        the neighbouring samples: then the chord between two clear samples is clear too
+        (the dense 1 ms verification decides on the real, curved motion). Coarse to fine:
+        every ``COARSE``-th sample (an anchor) is checked first with the sweep grown by the
+        path to the samples it anchors (``anchor_sweeps``); when that passes, they are all
+        proven clear without a check; otherwise each of them is checked with its own sweep.
+        Only "at least the margin" is asked of the kernel, so a clear sample costs only the
+        proof of it, and a colliding one stops at the first contact.
+
+        Returns the minimum over the samples of the swept clearance, capped at the margin
+        (a clear candidate gets exactly the margin; a colliding one an upper bound of its
+        deepest swept contact found), and the violation
+        ``fraction of samples in contact + (margin - that) / 0.05`` (>= 1e-3 in contact).
+        """
+        from cloudtraj.planning._kernels import anchor_sweeps
+
+        cell = self.cell
+        model = cell.collision_model
+        margin = model.margin
+        poses = self.robot.link_frames(q, cell.base, which=cell.body_frames)
+        M = len(poses)
+        offs = np.zeros(len(K) + 1, dtype=np.int64)
+        np.cumsum(K, out=offs[1:])
+        steps = model.pair_steps(poses, validate=False)
+        P = steps.shape[1]
+        sw = np.empty((M, P))
+        anchor = np.empty(M, dtype=np.int64)
+        swa = np.empty((M, P))
+        anchor_sweeps(steps, offs, self.COARSE, sw, anchor, swa)
+        A = np.flatnonzero(anchor == np.arange(M))
+        rep = model.check(
+            poses[A],
+            self.precise,
+            exact=False,
+            at_least=margin,
+            sweep=swa[A],
+            validate=False,
+            exact_boxes=False,
+        )
+        redo = np.zeros(M, dtype=bool)
+        redo[A[rep.collision]] = True
+        fine = np.flatnonzero(redo[anchor])
+        eff = np.full(M, margin)
+        hit = np.zeros(M)
+        if len(fine):
+            rep = model.check(
+                poses[fine],
+                self.precise,
+                exact=False,
+                at_least=margin,
+                sweep=sw[fine],
+                validate=False,
+                exact_boxes=False,
+            )
+            eff[fine] = np.minimum(rep.clearance_m, margin)
+            hit[fine] = rep.collision
+        cmin = np.minimum.reduceat(eff, offs[:-1])
+        frac = np.add.reduceat(hit, offs[:-1]) / K
+        g = frac + (margin - cmin) / 0.05
+        return cmin, np.where(frac > 0, np.maximum(g, 1e-3), g)
 
     def seeds(self) -> Array:
         """Structured starting candidates (k, n_var): ``extra_seeds`` first, then the

@@ -96,11 +96,12 @@ def _turn(R, ax, s, c):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def fk_principal(t, ax, sg, flange, base, s, c, out, all_frames):  # pragma: no cover
+def fk_principal(t, ax, sg, flange, base, s, c, out, slot):  # pragma: no cover
     """FK of an aligned chain whose joint axes are +-e_x, +-e_y or +-e_z.
 
     t (n, 3) joint offsets; ax (n,) axis index; sg (n,) axis sign; s, c (N, n) sin, cos of q.
-    out is (N, n + 2, 4, 4) when ``all_frames`` (base, links, flange), else (N, 1, 4, 4).
+    Frame f (0 base, 1..n links, n + 1 flange) is written to ``out[:, slot[f]]`` when
+    ``slot[f] >= 0``; out is (N, max(slot) + 1, 4, 4).
     """
     N, n = s.shape
     R = np.empty((3, 3))
@@ -110,30 +111,31 @@ def fk_principal(t, ax, sg, flange, base, s, c, out, all_frames):  # pragma: no 
             p[r] = base[r, 3]
             for k in range(3):
                 R[r, k] = base[r, k]
-        f = 0
-        if all_frames:
+        if slot[0] >= 0:
             for r in range(3):
-                out[m, 0, r, 3] = p[r]
+                out[m, slot[0], r, 3] = p[r]
                 for k in range(3):
-                    out[m, 0, r, k] = R[r, k]
+                    out[m, slot[0], r, k] = R[r, k]
         for i in range(n):
             for r in range(3):
                 p[r] += R[r, 0] * t[i, 0] + R[r, 1] * t[i, 1] + R[r, 2] * t[i, 2]
             _turn(R, ax[i], sg[i] * s[m, i], c[m, i])
-            if all_frames:
+            g = slot[i + 1]
+            if g >= 0:
                 for r in range(3):
-                    out[m, i + 1, r, 3] = p[r]
+                    out[m, g, r, 3] = p[r]
                     for k in range(3):
-                        out[m, i + 1, r, k] = R[r, k]
-        f = n + 1 if all_frames else 0
-        for r in range(3):
-            out[m, f, r, 3] = (
-                p[r] + R[r, 0] * flange[0, 3] + R[r, 1] * flange[1, 3] + R[r, 2] * flange[2, 3]
-            )
-            for k in range(3):
-                out[m, f, r, k] = (
-                    R[r, 0] * flange[0, k] + R[r, 1] * flange[1, k] + R[r, 2] * flange[2, k]
+                        out[m, g, r, k] = R[r, k]
+        g = slot[n + 1]
+        if g >= 0:
+            for r in range(3):
+                out[m, g, r, 3] = (
+                    p[r] + R[r, 0] * flange[0, 3] + R[r, 1] * flange[1, 3] + R[r, 2] * flange[2, 3]
                 )
+                for k in range(3):
+                    out[m, g, r, k] = (
+                        R[r, 0] * flange[0, k] + R[r, 1] * flange[1, k] + R[r, 2] * flange[2, k]
+                    )
         for g in range(out.shape[1]):
             out[m, g, 3, 0] = 0.0
             out[m, g, 3, 1] = 0.0

@@ -536,24 +536,32 @@ class Robot:
             return None
         return np.ascontiguousarray(self.placements[:, :3, 3]), ax.astype(np.int64), sg.copy()
 
-    def _fk(self, q: Array, base: Array | None, all_frames: bool) -> Array:
+    def _fk(self, q: Array, base: Array | None, frames: Any) -> Array:
+        """Frames (..., len(frames), 4, 4) of the given indices (0 base, 1..n links,
+        n + 1 flange), or the flange alone (..., 4, 4) for ``frames=None``."""
+        n = self.n_joints
+        idx = [n + 1] if frames is None else [int(f) for f in frames]
+        if any(not 0 <= f <= n + 1 for f in idx):
+            raise InputError(f"frame indices must lie in 0..{n + 1}", value=frames)
         fast = self._principal
         if fast is None:
-            frames = forward_chain(self.placements, self.axes, self.flange, q, base)
-            return frames if all_frames else frames[..., -1, :, :]
-        from cloudtraj.robot import _kernels
+            out = forward_chain(self.placements, self.axes, self.flange, q, base)[..., idx, :, :]
+        else:
+            from cloudtraj.robot import _kernels
 
-        flat = np.ascontiguousarray(q.reshape(-1, self.n_joints))
-        s = np.empty_like(flat)
-        c = np.empty_like(flat)
-        _kernels.sincos(flat, s, c)
-        nf = self.n_joints + 2 if all_frames else 1
-        out = np.empty((flat.shape[0], nf, 4, 4))
-        b = np.eye(4) if base is None else np.ascontiguousarray(base, dtype=np.float64)
-        _kernels.fk_principal(*fast, self.flange, b, s, c, out, all_frames)
-        if all_frames:
-            return out.reshape(q.shape[:-1] + (nf, 4, 4))
-        return out.reshape(q.shape[:-1] + (4, 4))
+            if len(set(idx)) != len(idx):
+                raise InputError("frame indices must be distinct", value=frames)
+            flat = np.ascontiguousarray(q.reshape(-1, n))
+            s = np.empty_like(flat)
+            c = np.empty_like(flat)
+            _kernels.sincos(flat, s, c)
+            slot = np.full(n + 2, -1, dtype=np.int64)
+            slot[idx] = np.arange(len(idx))
+            out = np.empty((flat.shape[0], len(idx), 4, 4))
+            b = np.eye(4) if base is None else np.ascontiguousarray(base, dtype=np.float64)
+            _kernels.fk_principal(*fast, self.flange, b, s, c, out, slot)
+            out = out.reshape(q.shape[:-1] + (len(idx), 4, 4))
+        return out[..., 0, :, :] if frames is None else out
 
     @cached_property
     def _dyn_params(self) -> tuple[Array, Array, Array]:
@@ -583,21 +591,26 @@ class Robot:
         -------
         T : (..., 4, 4) float, m, in the base frame
         """
-        return self._fk(check_q(q, self.n_joints), None, False)
+        return self._fk(check_q(q, self.n_joints), None, None)
 
-    def link_frames(self, q: Any, base: Array | None = None) -> Array:
+    def link_frames(self, q: Any, base: Array | None = None, which: Any = None) -> Array:
         """Frames of the base, every link and the flange.
 
         Parameters
         ----------
         q : (..., n) float, rad
         base : (4, 4) float, optional, pose of the base in the world
+        which : sequence of int, optional
+            Only these frames, in this order (0 base, 1..n links, n + 1 flange); the
+            compiled path then computes the chain once and writes only them.
 
         Returns
         -------
-        frames : (..., n + 2, 4, 4) float, m — base, links 1..n, flange.
+        frames : (..., n + 2, 4, 4) float, m — base, links 1..n, flange (or (..., len(which),
+        4, 4)).
         """
-        return self._fk(check_q(q, self.n_joints), base, True)
+        n = self.n_joints
+        return self._fk(check_q(q, n), base, range(n + 2) if which is None else which)
 
     def ik(self, T: Any) -> IKSolutions:
         """Every analytic IK solution within the position bounds, batched.
@@ -635,7 +648,7 @@ class Robot:
         joint 6 absorbs it, exactly. Away from the singularity the correction is ~1e-16.
         """
         qq = np.where(np.isfinite(q), q, 0.0)
-        F = self._fk(qq, None, False)[..., :3, :3]
+        F = self._fk(qq, None, None)[..., :3, :3]
         Rerr = np.swapaxes(F, -1, -2) @ T[..., None, :3, :3]
         a = self.flange[:3, :3].T @ self.axes[-1]  # joint 6 axis in the flange frame
         vee = 0.5 * np.stack(

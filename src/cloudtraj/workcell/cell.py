@@ -334,7 +334,7 @@ class Workcell:
         return out
 
     @cached_property
-    def _body_frames(self) -> list[int]:
+    def body_frames(self) -> list[int]:
         """Index into ``robot.link_frames`` of each collision body: the links with
         geometry (1..n), then the flange for the tool."""
         n = self.robot.n_joints
@@ -353,7 +353,7 @@ class Workcell:
 
         n = self.robot.n_joints
         clouds = self.link_clouds
-        frames = self._body_frames
+        frames = self.body_frames
         bodies = [
             (self.robot.link_names[k], clouds[k]) if k <= n else (self.tool.name, self.tool.cloud)
             for k in frames
@@ -386,8 +386,7 @@ class Workcell:
 
     def body_poses(self, q: Any) -> Array:
         """Poses (..., B, 4, 4) of the collision bodies (links, then tool) in the cell frame."""
-        F = self.robot.link_frames(q, self.base)
-        return F[..., self._body_frames, :, :]
+        return self.robot.link_frames(q, self.base, which=self.body_frames)
 
     def check(
         self, q: Any, precise: bool = True, *, exact: bool = True, names: bool = True
@@ -426,7 +425,7 @@ class Workcell:
         returns the geometry layer's CollisionReport (no pair names). ``at_least``: see
         :meth:`cloudtraj.geometry.collision.CollisionModel.check`."""
         return self.collision_model.check(
-            frames[:, self._body_frames], precise=precise, exact=exact, at_least=at_least
+            frames[:, self.body_frames], precise=precise, exact=exact, at_least=at_least
         )
 
     def __repr__(self) -> str:
