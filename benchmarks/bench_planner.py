@@ -71,7 +71,8 @@ def instrumented(cell: Any) -> Iterator[Recorder]:
     from cloudtraj.planning.problem import PlanProblem
 
     rec = Recorder()
-    orig_eval, orig_ga, orig_check = PlanProblem.evaluate, api.genetic_search, cell.check
+    model = cell.collision_model
+    orig_eval, orig_ga, orig_check = PlanProblem.evaluate, api.genetic_search, model.check
 
     def evaluate(self: Any, X: Any) -> dict[str, Any]:
         rec.problem = self
@@ -99,13 +100,13 @@ def instrumented(cell: Any) -> Iterator[Recorder]:
 
     PlanProblem.evaluate = evaluate  # type: ignore[method-assign]
     api.genetic_search = genetic_search
-    cell.check = check
+    model.check = check
     try:
         yield rec
     finally:
         PlanProblem.evaluate = orig_eval  # type: ignore[method-assign]
         api.genetic_search = orig_ga
-        del cell.check
+        del model.check
 
 
 def feasible(G: np.ndarray) -> np.ndarray:
@@ -163,8 +164,8 @@ def section1(cell: Any) -> tuple[Any, Recorder]:
         n, c, s = rec.totals(ph)
         print(f"    {label:<22}{n:>6}{c:>12}{s:>13.2f}{c / s if s else float('nan'):>10.0f}")
     print(
-        f"    evaluate() is {100 * s_all / wall:.0f} % of plan()'s wall time; cell.check() "
-        f"(collision) is {100 * rec.check_s / s_all:.0f} % of evaluate()"
+        f"    evaluate() is {100 * s_all / wall:.0f} % of plan()'s wall time; the collision "
+        f"kernel (CollisionModel.check) is {100 * rec.check_s / s_all:.0f} % of evaluate()"
     )
     if len(rec.gen_times) > 1:
         g = np.diff([t_start, *rec.gen_times])

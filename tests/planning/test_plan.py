@@ -218,19 +218,6 @@ def test_search_clearance_is_a_lower_bound_of_the_exact_one(cell):
     assert checked >= 5
 
 
-def test_threads_give_the_same_bits(cell, monkeypatch):
-    """A population split over threads is evaluated to the same bits as in one piece."""
-    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
-    rng = np.random.default_rng(5)
-    X = np.vstack([P.seeds(), rng.uniform(P.xl, P.xu, (30, P.n_var))])
-    out = {}
-    for threads in ("1", "2"):
-        monkeypatch.setenv("CLOUDTRAJ_THREADS", threads)
-        out[threads] = P.evaluate(X)
-    for key in ("F", "G", "clearance"):
-        np.testing.assert_array_equal(out["1"][key], out["2"][key])
-
-
 def test_grid_samples_match_the_profile(cell):
     from cloudtraj.planning._kernels import grid_samples
 

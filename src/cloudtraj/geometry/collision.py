@@ -47,7 +47,8 @@ from cloudtraj.geometry.pointcloud import PointCloud
 
 __all__ = ["CollisionModel", "CollisionReport"]
 
-_EPS = 1e-6  # m, safety on float32 grid values (bounds are loosened by this much)
+_EPS = 1e-6  # m, safety on the grid's rounding (bounds are loosened by this much)
+_LEVELS = 255  # grid values are uint8 steps of pad / _LEVELS; _LEVELS means "at least pad"
 _LEAF = 16  # at most this many points per leaf of a body's sphere tree
 _ORTHO_TOL = 1e-6
 
@@ -187,7 +188,8 @@ class _Target:
         tree = cKDTree(pts)
         axes = [origin[i] + h * np.arange(dims[i]) for i in range(3)]
         n = int(np.prod(dims))
-        grid = np.empty(n, dtype=np.float32)
+        grid = np.empty(n, dtype=np.uint8)
+        self.quantum = pad / _LEVELS
         ny, nz = int(dims[1]), int(dims[2])
         step = max(1, 400_000 // (ny * nz))
         gy, gz = np.meshgrid(axes[1], axes[2], indexing="ij")
@@ -198,7 +200,8 @@ class _Target:
             nodes[:, :, 1] = gy.ravel()[None]
             nodes[:, :, 2] = gz.ravel()[None]
             d, _ = tree.query(nodes.reshape(-1, 3), distance_upper_bound=pad)
-            grid[i0 * ny * nz : (i0 + len(xs)) * ny * nz] = np.minimum(d, pad)
+            steps = np.minimum(np.floor(d / self.quantum), _LEVELS)  # inf -> _LEVELS
+            grid[i0 * ny * nz : (i0 + len(xs)) * ny * nz] = steps.astype(np.uint8)
         self.grid = grid
         cell = np.floor((pts - origin) / h + 0.5).astype(np.int64)
         flat = (cell[:, 0] * ny + cell[:, 1]) * nz + cell[:, 2]
@@ -311,7 +314,8 @@ class CollisionModel:
         self._t_box = np.array([t.box for t in targets]).reshape(nt, 2, 3)
         gsz = [len(t.grid) for t in targets]
         self._t_goff = np.cumsum([0] + gsz).astype(np.int64)
-        self._grid = np.concatenate([t.grid for t in targets]) if nt else np.zeros(0, np.float32)
+        self._grid = np.concatenate([t.grid for t in targets]) if nt else np.zeros(0, np.uint8)
+        self._quantum = pad / _LEVELS
         self._t_soff = np.cumsum([0] + [len(t.start) for t in targets]).astype(np.int64)
         self._start = np.concatenate([t.start for t in targets]) if nt else np.zeros(0, np.int32)
         self._t_poff = np.cumsum([0] + [len(t.points) for t in targets]).astype(np.int64)
@@ -660,14 +664,15 @@ def _bounds_at(
     dims: NDArray[np.int64],
     box: NDArray[np.float64],
     goff: NDArray[np.int64],
-    grid: NDArray[np.float32],
+    grid: NDArray[np.uint8],
     h: float,
-    gcap: float,
+    qt: float,
 ) -> tuple[float, float]:  # pragma: no cover - compiled
     """Lower and upper bound of the distance from q to target t's points (target frame).
 
-    Grid values are capped at the padding; a node at (or near) the cap gives no upper
-    bound (inf), since its true distance may be anything above."""
+    A grid value v is the node's distance rounded down to a multiple of ``qt`` (the true
+    distance lies in [v qt, (v + 1) qt)); the top value means "at least the padding" and
+    gives no upper bound (inf)."""
     gx = max(box[t, 0, 0] - qx, qx - box[t, 1, 0], 0.0)
     gy = max(box[t, 0, 1] - qy, qy - box[t, 1, 1], 0.0)
     gz = max(box[t, 0, 2] - qz, qz - box[t, 1, 2], 0.0)
@@ -680,13 +685,14 @@ def _bounds_at(
     iz = int(math.floor(fz + 0.5))
     if ix < 0 or iy < 0 or iz < 0 or ix >= dims[t, 0] or iy >= dims[t, 1] or iz >= dims[t, 2]:
         return boxd, np.inf
-    dg = float(grid[goff[t] + (ix * dims[t, 1] + iy) * dims[t, 2] + iz])
+    v = grid[goff[t] + (ix * dims[t, 1] + iy) * dims[t, 2] + iz]
+    dg = float(v) * qt
     ex = qx - (origin[t, 0] + ix * h)
     ey = qy - (origin[t, 1] + iy * h)
     ez = qz - (origin[t, 2] + iz * h)
     e = math.sqrt(ex * ex + ey * ey + ez * ez)
     lb = max(dg - e - 1e-6, boxd)
-    return lb, (dg + e + 1e-6) if dg < gcap else np.inf
+    return lb, (dg + qt + e + 1e-6) if v < 255 else np.inf
 
 
 @numba.njit(cache=True, inline="always")
@@ -700,15 +706,16 @@ def _node_lb(
     dims: NDArray[np.int64],
     box: NDArray[np.float64],
     goff: NDArray[np.int64],
-    grid: NDArray[np.float32],
+    grid: NDArray[np.uint8],
     h: float,
+    qt: float,
 ) -> float:  # pragma: no cover - compiled
     """Lower bound of the distance from tree node nd's points (moved by R, tv) to target t."""
     cx, cy, cz = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2]
     x = R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + tv[0]
     y = R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + tv[1]
     z = R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + tv[2]
-    lb, _ = _bounds_at(x, y, z, t, origin, dims, box, goff, grid, h, np.inf)
+    lb, _ = _bounds_at(x, y, z, t, origin, dims, box, goff, grid, h, qt)
     return lb - nd_sph[nd, 3]
 
 
@@ -771,8 +778,7 @@ def _kernel(
     bhi = np.empty((nb, 3))
     pdist = np.empty(npair)
     order = np.empty(npair, np.int64)
-    # grid values are min(distance, pad) stored as float32 (see CollisionModel.__init__)
-    gcap = (max(maxd, band) + 2 * h) * (1.0 - 1e-6)
+    qt = (max(maxd, band) + 2 * h) / 255  # the grid's step (pad / _LEVELS, see _Target)
     stk = np.empty(128, np.int64)  # tree depth is about log2(points / leaf) + 1
     stk_lb = np.empty(128)
     R = np.empty((3, 3))
@@ -887,7 +893,7 @@ def _kernel(
             nd = root[s]
             stk[0] = nd
             stk_lb[0] = (
-                _node_lb(nd, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h) - sw
+                _node_lb(nd, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h, qt) - sw
             )
             top = 1
             while top > 0:
@@ -906,11 +912,15 @@ def _kernel(
                 if left >= 0:
                     right = nd_tab[nd, 3]
                     lb_l = (
-                        _node_lb(left, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h)
+                        _node_lb(
+                            left, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h, qt
+                        )
                         - sw
                     )
                     lb_r = (
-                        _node_lb(right, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h)
+                        _node_lb(
+                            right, R, tv, t, nd_sph, t_origin, t_dims, t_box, t_goff, grid, h, qt
+                        )
                         - sw
                     )
                     # the nearer child is popped first
@@ -927,7 +937,7 @@ def _kernel(
                     x = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + tv[0]
                     y = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + tv[1]
                     z = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + tv[2]
-                    lb, ub = _bounds_at(x, y, z, t, t_origin, t_dims, t_box, t_goff, grid, h, gcap)
+                    lb, ub = _bounds_at(x, y, z, t, t_origin, t_dims, t_box, t_goff, grid, h, qt)
                     if ub - sw < c:
                         c = ub - sw
                         cp = p

@@ -84,21 +84,8 @@ class Decoded:
     traj: PiecewisePolynomial
 
 
-_POOLS: dict[int, Any] = {}
-
-
-def _pool(n: int) -> Any:
-    """A process-wide thread pool of n workers (created on first use)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    if n not in _POOLS:
-        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="cloudtraj-eval")
-    return _POOLS[n]
-
-
 class PlanProblem:
     COARSE = 4
-    MIN_CHUNK = 8
     """Decode and evaluate candidate trajectories for one transfer.
 
     ``COARSE``: the stride of the coarse collision pass (see :meth:`evaluate`).
@@ -232,23 +219,12 @@ class PlanProblem:
     def evaluate(self, X: Array) -> dict[str, Array]:
         """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var).
 
-        Candidates are independent (each has its own sample grid), so a population of at
-        least ``2 * MIN_CHUNK`` is split into contiguous chunks evaluated on up to
-        :func:`~cloudtraj.geometry.collision.threads` threads (the compiled kernels release
-        the GIL); the result is the same to the bit as one call.
+        Candidates are independent: each has its own sample grid, so a candidate's values do
+        not depend on the rest of the batch.
         """
-        from cloudtraj.geometry.collision import _threads
-
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        pop = len(X)
-        self.evaluations += pop
-        nt = min(_threads(), pop // self.MIN_CHUNK)
-        if nt <= 1:
-            return self._evaluate(X)
-        cuts = np.linspace(0, pop, nt + 1).astype(np.int64)
-        chunks = [X[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
-        parts = list(_pool(nt).map(self._evaluate, chunks))
-        return {k: np.concatenate([r[k] for r in parts]) for k in parts[0]}
+        self.evaluations += len(X)
+        return self._evaluate(X)
 
     def _evaluate(self, X: Array) -> dict[str, Array]:
         from cloudtraj.planning._kernels import grid_samples
@@ -260,7 +236,7 @@ class PlanProblem:
         lim = self.robot.limits
         G = np.zeros((pop, self.n_constr))
         G[:, 0] = (~d.reach_ok).sum(axis=1).astype(float)
-        pk = d.traj.peaks()
+        pk = d.traj.peaks(jerk=False)
         G[:, 2] = np.max(pk.qd / lim.velocity, axis=-1) - 1.0
         G[:, 3] = np.max(pk.qdd / lim.acceleration, axis=-1) - 1.0
         # Each candidate is sampled on its own grid of step <= dt (K_i samples, so that its

@@ -32,21 +32,6 @@ def chain_terms(placements: Array, axes: Array) -> tuple[Array, Array, Array, Ar
     return A, B, C, np.ascontiguousarray(placements[:, :3, 3])
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True)
-def _step(R, p, A, B, C, t, s, omc, Rn, pn):  # pragma: no cover - compiled
-    for r in range(3):
-        acc = p[r]
-        for k in range(3):
-            acc += R[r, k] * t[k]
-        pn[r] = acc
-    for r in range(3):
-        for c in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += R[r, k] * (A[k, c] + s * B[k, c] + omc * C[k, c])
-            Rn[r, c] = acc
-
-
 # fdlibm's kernels of sin and cos on [-pi/4, pi/4] and its two-part pi/2 (Cody-Waite
 # reduction): accurate to 1 ulp for the angles of a robot (|q| < 1e5 rad), and, unlike a
 # call into libm, cheap enough that FK is no longer bound by its 12 transcendentals.
@@ -160,8 +145,6 @@ def rnea(A, B, C, t, axes, mass, com, inertia, gravity, q, qd, qdd, tau):  # pra
     a = np.zeros((n, 3))
     F = np.zeros((n, 3))
     Nm = np.zeros((n, 3))
-    eye = np.eye(3)
-    zero = np.zeros(3)
     tmp = np.empty(3)
     tmp2 = np.empty(3)
     wp = np.empty(3)
@@ -169,11 +152,16 @@ def rnea(A, B, C, t, axes, mass, com, inertia, gravity, q, qd, qdd, tau):  # pra
     ap = np.empty(3)
     f = np.empty(3)
     nn = np.empty(3)
+    sn = np.empty(n)
+    cs = np.empty(n)
     for m in range(N):
+        sincos(q[m], sn, cs)
         for i in range(n):
-            s = np.sin(q[m, i])
-            omc = 1.0 - np.cos(q[m, i])
-            _step(eye, zero, A[i], B[i], C[i], zero, s, omc, Rrel[i], tmp)
+            s = sn[i]
+            omc = 1.0 - cs[i]
+            for r in range(3):
+                for c in range(3):
+                    Rrel[i, r, c] = A[i, r, c] + s * B[i, r, c] + omc * C[i, r, c]
         # forward pass, in link frames
         for i in range(n):
             R = Rrel[i]
