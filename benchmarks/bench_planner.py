@@ -5,8 +5,9 @@ Run: ``python benchmarks/bench_planner.py [--seeds 1,2,3,4,5] [--long-factor 10]
 
 1. Candidate evaluations per second of ``PlanProblem.evaluate`` (decode, constraints,
    collision): instrumented during a real ``plan()`` run with default options (GA phase and
-   refinement apart), then on a 200-candidate random population and on the final GA
-   population. Target >= 5,000/s.
+   refinement apart; a plan shares each population over the allowed cores, see
+   ``cloudtraj.planning.parallel``), then on a 200-candidate random population and on the
+   final GA population, on those processes and on one. Target >= 5,000/s on 2 cores.
 2. Wall time to a feasible plan within 1 % of the objective of a run 10 times as long
    (generations x10), per seed and the median over the seeds, alpha = 0.5. Where the
    default run misses, runs of 80 and 160 generations look for the first that reaches it
@@ -116,6 +117,7 @@ def feasible(G: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------- section 1
 def section1(cell: Any) -> tuple[Any, Recorder]:
     from cloudtraj.planning.api import PlanOptions, plan
+    from cloudtraj.planning.parallel import usable_processes
 
     print("\n[1] candidate evaluations per second (PlanProblem.evaluate: decode, constraints,")
     print("    collision), default PlanOptions, seed 1")
@@ -151,7 +153,8 @@ def section1(cell: Any) -> tuple[Any, Recorder]:
     opts = PlanOptions()
     print(
         f"    CLOUDTRAJ_THREADS={os.environ.get('CLOUDTRAJ_THREADS', '(unset)')}, "
-        f"usable cores {len(os.sched_getaffinity(0))}; pop_size {opts.pop_size}, "
+        f"usable cores {len(os.sched_getaffinity(0))}, processes per plan "
+        f"{usable_processes()}; pop_size {opts.pop_size}, "
         f"generations {opts.generations}, dt {opts.dt} s, n_var {problem.n_var}"
     )
     print(
@@ -177,6 +180,15 @@ def section1(cell: Any) -> tuple[Any, Recorder]:
     rng = np.random.default_rng(12345)
     X_rand = rng.uniform(problem.xl, problem.xu, (200, problem.n_var))
     X_final = rec.ga_X[-1]
+    from cloudtraj.planning.parallel import SharedEvaluation, usable_processes
+
+    n_proc = usable_processes()
+    print(f"    the same two populations again, on {n_proc} process(es) as in plan():")
+    for label, X in (("random population", X_rand), ("final GA population", X_final)):
+        with SharedEvaluation([problem], n_proc):
+            t = best_of(lambda X=X: problem.evaluate(X), repeat=5)
+        print(f"    evaluate() on a {len(X)}-candidate {label}: {len(X) / t:,.0f} evals/s")
+    print("    and on one process:")
     for label, X in (("random population", X_rand), ("final GA population", X_final)):
         r = problem.evaluate(X)
         G = r["G"]

@@ -152,6 +152,10 @@ def plan_cmd(
         str, typer.Option(help="Via-point orientation: slerp (tool turns evenly) or joint.")
     ] = "slerp",
     lead: Annotated[str, typer.Option(help="Lead point: wrist, flange or tcp.")] = "wrist",
+    processes: Annotated[
+        int | None,
+        typer.Option(help="Processes sharing the search (default: the allowed cores)."),
+    ] = None,
 ) -> None:
     """Plan one transfer; write plan.json, trajectory.csv, figures and viewer.html.
 
@@ -187,6 +191,7 @@ def plan_cmd(
                 pareto=pareto,
                 options=opts,
                 progress=prog,
+                processes=processes,
             )
         res.save(out)
         if figures:

@@ -250,6 +250,14 @@ def test_pair_steps_bound_the_motion_of_every_point() -> None:
             poses[k, b] = poses[k - 1, b] @ step
     S = model.pair_steps(poses)
     assert S.shape == (n - 1, len(checked))
+    per_motion = model.pair_steps(poses, per_motion=True)
+    np.testing.assert_array_equal(per_motion[:, model.pair_motion], S)
+    # a sweep given per motion is the same as the same sweep given per pair
+    sw = np.vstack([per_motion, per_motion[-1:]])
+    a = model.check(poses, sweep=sw[:, model.pair_motion])
+    b = model.check(poses, sweep=sw, sweep_per_motion=True)
+    np.testing.assert_array_equal(a.clearance_m, b.clearance_m)
+    np.testing.assert_array_equal(a.pair, b.pair)
     for p, (a, j) in enumerate(model._pairs[:, [0, 2]]):
         src, tgt = int(a), int(j)
         X = bodies[src][1].points

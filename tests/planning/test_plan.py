@@ -316,3 +316,45 @@ def test_search_collision_verdict_against_brute_force(cell):
         assert ok == (r["G"][i, 5] <= 0), i
     assert len(clear) >= 2 and len(contact) >= 1
     assert no == len(model.obstacle_names)
+
+
+@pytest.mark.parametrize("profile", ["quintic", "quintic-via", "sextic-via", "bspline"])
+def test_compiled_peaks_equal_the_profile_peaks(cell, profile):
+    """The search's compiled velocity/acceleration peaks against PiecewisePolynomial.peaks
+    (closed forms and companion matrices), on random candidates of every profile."""
+    from cloudtraj.planning._kernels import velocity_acceleration_peaks
+
+    P = _m1_m2_problem(cell, profile, 4, (0.05, 2.0))
+    X = np.random.default_rng(9).uniform(P.xl, P.xu, (60, P.n_var))
+    traj = P.decode(X).traj
+    ref = traj.peaks()
+    v, a = np.empty((60, 6)), np.empty((60, 6))
+    velocity_acceleration_peaks(traj.coeffs, traj.breaks, v, a)
+    np.testing.assert_allclose(v, ref.qd, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(a, ref.qdd, rtol=1e-12, atol=0)
+
+
+def test_processes_give_the_same_plan(cell, monkeypatch):
+    """Populations shared by forked processes give the same plan, to the bit, as one
+    process; inside a daemonic process (a Dask worker) nothing is forked."""
+    from cloudtraj.planning import parallel
+
+    shared = []
+    original = parallel.SharedEvaluation.evaluate
+
+    def spy(self, problem, X):
+        shared.append(self._pool is not None and len(X) >= 2 * self.MIN_CHUNK)
+        return original(self, problem, X)
+
+    monkeypatch.setattr(parallel.SharedEvaluation, "evaluate", spy)
+    runs = [
+        plan(cell, "M1", "M2", profile="bspline", n_via=3, seed=3, options=FAST, processes=n)
+        for n in (1, 2)
+    ]
+    assert any(shared)  # the second run did share its populations
+    assert json.dumps(_strip(runs[0].to_dict())) == json.dumps(_strip(runs[1].to_dict()))
+    assert parallel.usable_processes(2) == 2
+    with pytest.raises(InputError, match="processes"):
+        plan(cell, "M1", "M2", options=FAST, processes=0)
+    monkeypatch.setattr(parallel.multiprocessing.current_process(), "daemon", True)
+    assert parallel.usable_processes(2) == 1

@@ -306,6 +306,12 @@ class CollisionModel:
                 tgt_clouds.append(bods[tgt][1].points)
             pairs.append((src, body_tgt[tgt], tgt, a, no + b))
         self._pairs = np.array(pairs, dtype=np.int64).reshape(-1, 5)
+        # relative motions: one per distinct (source, target body); obstacle pairs share
+        # their source body's motion in the world
+        keys, which = np.unique(self._pairs[:, [0, 2]], axis=0, return_inverse=True)
+        self._motions = np.ascontiguousarray(keys.reshape(-1, 2))
+        #: (P,) int: the relative motion of each checked pair (see :meth:`pair_steps`)
+        self.pair_motion = np.ascontiguousarray(which.ravel().astype(np.int64))
 
         targets = [_Target(p, h, pad) for p in tgt_clouds]
         nt = len(targets)
@@ -388,7 +394,9 @@ class CollisionModel:
             )
         return T
 
-    def pair_steps(self, poses: ArrayLike, validate: bool = True) -> NDArray[np.float64]:
+    def pair_steps(
+        self, poses: ArrayLike, validate: bool = True, per_motion: bool = False
+    ) -> NDArray[np.float64]:
         """How far each checked pair's bodies move relative to each other between
         consecutive configurations.
 
@@ -398,6 +406,9 @@ class CollisionModel:
             As in :meth:`check`, consecutive along a motion.
         validate : bool
             As in :meth:`check`.
+        per_motion : bool
+            Return one column per relative motion (N - 1, M) instead of per pair; pair p's
+            column is ``pair_motion[p]`` (pairs of one body against obstacles share one).
 
         Returns
         -------
@@ -414,12 +425,10 @@ class CollisionModel:
             as the steps shrink.
         """
         T = self._poses(poses) if validate else np.ascontiguousarray(poses, dtype=np.float64)
-        # one motion per distinct (source, target) couple; obstacle pairs share their body's
-        keys, which = np.unique(self._pairs[:, [0, 2]], axis=0, return_inverse=True)
-        out = np.zeros((max(T.shape[0] - 1, 0), len(keys)))
-        if len(out) and len(keys):
-            _pair_steps(T, np.ascontiguousarray(keys), self._nd_sph, self._root, out)
-        return out[:, which.ravel()]
+        out = np.zeros((max(T.shape[0] - 1, 0), len(self._motions)))
+        if len(out) and len(self._motions):
+            _pair_steps(T, self._motions, self._nd_sph, self._root, out)
+        return out if per_motion else out[:, self.pair_motion]
 
     def check(
         self,
@@ -430,6 +439,7 @@ class CollisionModel:
         sweep: ArrayLike | None = None,
         validate: bool = True,
         exact_boxes: bool = True,
+        sweep_per_motion: bool = False,
     ) -> CollisionReport:
         """Check N configurations.
 
@@ -458,6 +468,9 @@ class CollisionModel:
             (``collision`` is ``swept < margin``, the boxes of eq. 6.6 grow by
             ``margin + sweep_p``). With :meth:`pair_steps` it makes one check of a sample
             valid for the motion around it. Default 0.
+        sweep_per_motion : bool
+            ``sweep`` is (N, M), one column per relative motion, as
+            ``pair_steps(..., per_motion=True)``.
         validate : bool
             With False, ``poses`` are taken as rigid transforms without the test (for
             poses straight from ``Robot.link_frames``; the caller vouches for them).
@@ -481,13 +494,18 @@ class CollisionModel:
                 raise InputError("at_least must be >= the margin everywhere", field="at_least")
         boxes = bool(exact_boxes) or not precise
         npair = len(self._pairs)
+        sw_col = self.pair_motion if sweep_per_motion else np.arange(npair, dtype=np.int64)
         if sweep is None:
             sw, sw_row = np.zeros((1, max(npair, 1))), 0
+            sw_col = np.zeros(npair, dtype=np.int64)
         else:
             sw = np.ascontiguousarray(np.asarray(sweep, dtype=np.float64))
-            if sw.shape != (n, npair):
+            ncol, what = (
+                (len(self._motions), "n_motions") if sweep_per_motion else (npair, "n_pairs")
+            )
+            if sw.shape != (n, ncol):
                 raise InputError(
-                    f"sweep must have shape (N, n_pairs) = ({n}, {npair}), got {sw.shape}",
+                    f"sweep must have shape (N, {what}) = ({n}, {ncol}), got {sw.shape}",
                     field="sweep",
                 )
             if not np.all(sw >= 0) or not np.all(np.isfinite(sw)):
@@ -521,6 +539,7 @@ class CollisionModel:
                             query[a:b],
                             sw[a:b] if sw_row else sw,
                             sw_row,
+                            sw_col,
                             boxes,
                             self._local_box,
                             *args,
@@ -535,7 +554,18 @@ class CollisionModel:
                         f.result()
             else:
                 _kernel(
-                    T, query, sw, sw_row, boxes, self._local_box, *args, coll, aabb, clear, pair
+                    T,
+                    query,
+                    sw,
+                    sw_row,
+                    sw_col,
+                    boxes,
+                    self._local_box,
+                    *args,
+                    coll,
+                    aabb,
+                    clear,
+                    pair,
                 )
         for arr in (coll, aabb, clear, pair):
             arr.setflags(write=False)
@@ -766,7 +796,7 @@ def _nearest_within(
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(
-    T, query, sweep, sw_row, exact_boxes, local_box,
+    T, query, sweep, sw_row, sw_col, exact_boxes, local_box,
     precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
     t_origin, t_dims, t_box, t_goff, grid, t_soff, start, t_poff, tpts,
     spts, nd_sph, nd_tab, root,
@@ -814,7 +844,7 @@ def _kernel(
         for p in range(npair):
             s = pairs[p, 0]
             tb = pairs[p, 2]
-            sw = sweep[i * sw_row, p]
+            sw = sweep[i * sw_row, sw_col[p]]
             grow = margin + sw
             ov = True
             d2 = 0.0
@@ -870,7 +900,7 @@ def _kernel(
             s = pairs[p, 0]
             t = pairs[p, 1]
             tb = pairs[p, 2]
-            sw = sweep[i * sw_row, p]
+            sw = sweep[i * sw_row, sw_col[p]]
             # transform source body frame -> target frame
             Ms = T[i, s]
             if tb < 0:

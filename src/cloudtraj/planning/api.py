@@ -18,6 +18,7 @@ from cloudtraj.planning.optimize import (
     scaled_front,
     time_scale,
 )
+from cloudtraj.planning.parallel import SharedEvaluation, usable_processes
 from cloudtraj.planning.problem import CONSTRAINTS, PlanProblem, n_via_for
 from cloudtraj.planning.result import PlanResult, PlanStatus
 from cloudtraj.planning.verify import verify_profile
@@ -32,9 +33,10 @@ class PlanOptions:
 
     pop_size, generations : GA population and generation count.
     dt : sample step of the torque, position and collision constraints during the search
-        (the chapter used 0.1 s). The collision constraint adds half the largest TCP
-        displacement between two samples to the margin, so that the search does not slip
-        between samples; the final check is always at ``verify_dt`` (1 ms).
+        (the chapter used 0.1 s). Each pair's clearance at a sample must exceed the margin
+        by half the pair's relative displacement to the neighbouring samples (its sweep),
+        so that the search does not slip between samples; the final check is always at
+        ``verify_dt`` (1 ms).
     lead : the point whose via-points are searched: "wrist" (the chapter's reading),
         "flange" or "tcp".
     via_margin : how far (m) the via-point box extends beyond the lead points of the start,
@@ -114,6 +116,7 @@ def plan(
     pareto: bool = False,
     options: PlanOptions | None = None,
     progress: Progress | None = None,
+    processes: int | None = None,
 ) -> PlanResult:
     """Plan one transfer by genetic search of the via-points and the timing (eq. 6.2-6.6).
 
@@ -129,6 +132,9 @@ def plan(
         returned is the front's best under ``alpha``
     options : PlanOptions
     progress : optional callback (generation, n_generations, best objective, feasible)
+    processes : processes sharing each population's evaluation (forked, Linux only); by
+        default the cores allowed (``CLOUDTRAJ_THREADS``, else the CPU affinity), 1 inside
+        daemonic processes such as Dask's workers. The plan is the same to the bit.
 
     Returns
     -------
@@ -182,44 +188,49 @@ def plan(
         collision=opts.collision,
         orientation=opts.orientation,
     )
+    sub = None
     if profile == "bspline":
-        # Warm start: a short search of the single-via sextic gives a smooth, collision-free
-        # path; the B-spline's via-points on it start the GA close to it (a quintic spline
-        # through points of the sextic at the sextic's times nearly reproduces it).
         sub = PlanProblem(
             cell, q0, q1, profile="sextic-via", n_via=1, alpha=alpha, dt=opts.dt,
             lead=opts.lead, via_box=box, w_bounds=(opts.w_min, w_max * (p + 1) / 2),
             precise=opts.precise, collision=opts.collision, orientation=opts.orientation,
         )  # fmt: skip
-        pre = genetic_search(
-            sub,
-            pop_size=max(16, opts.pop_size // 2),
-            generations=max(5, opts.generations // 4),
+    shared = [problem] if sub is None else [problem, sub]
+    with SharedEvaluation(shared, usable_processes(processes)):
+        if sub is not None:
+            # Warm start: a short search of the single-via sextic gives a smooth,
+            # collision-free path; the B-spline's via-points on it start the GA close to it
+            # (a quintic spline through points of the sextic at the sextic's times nearly
+            # reproduces it).
+            pre = genetic_search(
+                sub,
+                pop_size=max(16, opts.pop_size // 2),
+                generations=max(5, opts.generations // 4),
+                seed=seed,
+            )
+            problem.extra_seeds = problem.seed_from_path(sub.decode(pre.x[None]).traj[0])[None]
+            problem.evaluations += sub.evaluations
+        search = genetic_search(
+            problem,
+            pop_size=opts.pop_size,
+            generations=opts.generations,
             seed=seed,
+            pareto=pareto,
+            progress=progress,
         )
-        problem.extra_seeds = problem.seed_from_path(sub.decode(pre.x[None]).traj[0])[None]
-        problem.evaluations += sub.evaluations
-    search = genetic_search(
-        problem,
-        pop_size=opts.pop_size,
-        generations=opts.generations,
-        seed=seed,
-        pareto=pareto,
-        progress=progress,
-    )
-    x = search.x
-    front = None
-    if search.front is not None:
-        search_front_x, front = scaled_front(problem, search.front)
-    else:
-        search_front_x = None
-    if opts.refine_iterations and not search.interrupted:
-        try:
-            x = pattern_search(problem, x, iterations=opts.refine_iterations)
-        except KeyboardInterrupt:
-            search.interrupted = True
-    if not search.interrupted:
-        x = time_scale(problem, x)
+        x = search.x
+        front = None
+        if search.front is not None:
+            search_front_x, front = scaled_front(problem, search.front)
+        else:
+            search_front_x = None
+        if opts.refine_iterations and not search.interrupted:
+            try:
+                x = pattern_search(problem, x, iterations=opts.refine_iterations)
+            except KeyboardInterrupt:
+                search.interrupted = True
+        if not search.interrupted:
+            x = time_scale(problem, x)
     return _finish(
         cell,
         problem,

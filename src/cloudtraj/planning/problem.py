@@ -155,6 +155,7 @@ class PlanProblem:
         self.n_constr = len(CONSTRAINTS)
         self.evaluations = 0
         self.extra_seeds = np.zeros((0, self.n_var))
+        self._shared: Any = None
         lim = self.robot.limits
         self._span = lim.upper - lim.lower
 
@@ -220,14 +221,17 @@ class PlanProblem:
         """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var).
 
         Candidates are independent: each has its own sample grid, so a candidate's values do
-        not depend on the rest of the batch.
+        not depend on the rest of the batch (and a population may be shared by several
+        processes, :class:`~cloudtraj.planning.parallel.SharedEvaluation`).
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         self.evaluations += len(X)
+        if self._shared is not None:  # see cloudtraj.planning.parallel
+            return self._shared.evaluate(self, X)
         return self._evaluate(X)
 
     def _evaluate(self, X: Array) -> dict[str, Array]:
-        from cloudtraj.planning._kernels import grid_samples
+        from cloudtraj.planning._kernels import grid_samples, velocity_acceleration_peaks
 
         d = self.decode(X)
         pop = len(d.w)
@@ -236,9 +240,12 @@ class PlanProblem:
         lim = self.robot.limits
         G = np.zeros((pop, self.n_constr))
         G[:, 0] = (~d.reach_ok).sum(axis=1).astype(float)
-        pk = d.traj.peaks(jerk=False)
-        G[:, 2] = np.max(pk.qd / lim.velocity, axis=-1) - 1.0
-        G[:, 3] = np.max(pk.qdd / lim.acceleration, axis=-1) - 1.0
+        traj = d.traj
+        coeffs, breaks = np.ascontiguousarray(traj.coeffs), np.ascontiguousarray(traj.breaks)
+        vmax, amax = np.empty((pop, self.n)), np.empty((pop, self.n))
+        velocity_acceleration_peaks(coeffs, breaks, vmax, amax)  # exact, as traj.peaks()
+        G[:, 2] = np.max(vmax / lim.velocity, axis=-1) - 1.0
+        G[:, 3] = np.max(amax / lim.acceleration, axis=-1) - 1.0
         # Each candidate is sampled on its own grid of step <= dt (K_i samples, so that its
         # constraints do not depend on the other candidates of the batch), the candidates'
         # samples stored one after the other.
@@ -247,11 +254,7 @@ class PlanProblem:
         np.cumsum(K, out=offs[1:])
         q, qd, qdd = (np.empty((int(offs[-1]), self.n)) for _ in range(3))
         over = np.empty(pop)
-        traj = d.traj
-        grid_samples(
-            np.ascontiguousarray(traj.coeffs), np.ascontiguousarray(traj.breaks), K, offs,
-            lim.lower, lim.upper, q, qd, qdd, over,
-        )  # fmt: skip
+        grid_samples(coeffs, breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
         G[:, 1] = over
         tau = self.robot.inverse_dynamics(q, qd, qdd)
         G[:, 4] = np.maximum.reduceat((np.abs(tau) / lim.torque).max(axis=1), offs[:-1]) - 1.0
@@ -299,7 +302,7 @@ class PlanProblem:
         M = len(poses)
         offs = np.zeros(len(K) + 1, dtype=np.int64)
         np.cumsum(K, out=offs[1:])
-        steps = model.pair_steps(poses, validate=False)
+        steps = model.pair_steps(poses, validate=False, per_motion=True)
         P = steps.shape[1]
         sw = np.empty((M, P))
         anchor = np.empty(M, dtype=np.int64)
@@ -314,6 +317,7 @@ class PlanProblem:
             sweep=swa[A],
             validate=False,
             exact_boxes=False,
+            sweep_per_motion=True,
         )
         redo = np.zeros(M, dtype=bool)
         redo[A[rep.collision]] = True
@@ -329,6 +333,7 @@ class PlanProblem:
                 sweep=sw[fine],
                 validate=False,
                 exact_boxes=False,
+                sweep_per_motion=True,
             )
             eff[fine] = np.minimum(rep.clearance_m, margin)
             hit[fine] = rep.collision
