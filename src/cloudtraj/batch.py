@@ -933,13 +933,18 @@ def last_run() -> dict[str, int]:
 def local_client(workers: int | None = None, *, scheduler: str | None = None) -> Iterator[Any]:
     """A Dask client: on ``scheduler`` if given, else on a new local cluster of ``workers``
     single-threaded worker processes (default: one per CPU). Closed on exit."""
+    import dask
     from distributed import Client, LocalCluster
 
     if scheduler:
         with Client(scheduler) as client:
             yield client
         return
+    # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off
+    # glibc's adaptive mmap threshold: every array above 128 kB is then mapped and unmapped
+    # anew, and planning runs 18 % slower (measured). Unset it for our workers.
     with (
+        dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}),
         LocalCluster(
             n_workers=workers or os.cpu_count() or 1,
             threads_per_worker=1,

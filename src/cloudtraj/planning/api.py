@@ -61,7 +61,7 @@ class PlanOptions:
     via_margin: float = 0.6
     w_min: float = 0.1
     w_max: float | None = None
-    refine_iterations: int = 30
+    refine_iterations: int = 300
     verify_dt: float = 0.001
     output_dt: float = 0.01
     precise: bool = True

@@ -131,25 +131,33 @@ def genetic_search(
 def pattern_search(
     problem: PlanProblem, x: Array, *, iterations: int = 40, step: float = 0.05
 ) -> Array:
-    """Deterministic compass search from ``x`` under feasibility first.
+    """Deterministic compass search with pattern moves from ``x``, feasibility first.
 
-    Each iteration polls the 2 n_var points ``x +- step * (xu - xl) e_k`` as one batch, moves
-    to the best improving one, and halves the step when none improves.
+    Each iteration polls, as one batch, the 2 n_var points ``x +- step * (xu - xl) e_k``
+    and, after a successful iteration, the pattern moves ``x + m d`` (m = 1, 2, 4) along the
+    last move d (Hooke and Jeeves: a valley followed for several steps is then crossed in
+    one); it moves to the best improving point and halves the step when none improves.
     """
     span = problem.xu - problem.xl
     r = problem.evaluate(x[None])
     fx, gx = r["F"][0], r["G"][0]
     h = step
     eye = np.eye(problem.n_var)
+    move = np.zeros(problem.n_var)
+    reach = np.array([[1.0], [2.0], [4.0]])
     for _ in range(iterations):
-        cand = np.concatenate([x + h * span * eye, x - h * span * eye])
-        cand = np.clip(cand, problem.xl, problem.xu)
+        polls = [x + h * span * eye, x - h * span * eye]
+        if np.any(move):
+            polls.append(x + reach * move)
+        cand = np.clip(np.concatenate(polls), problem.xl, problem.xu)
         rc = problem.evaluate(cand)
         k = better(rc["F"], rc["G"])
         cv_new, cv_old = _violation(rc["G"][k]), _violation(gx)
         if cv_new < cv_old or (cv_new == cv_old and rc["F"][k] < fx):
+            move = cand[k] - x
             x, fx, gx = cand[k], rc["F"][k], rc["G"][k]
         else:
+            move = np.zeros(problem.n_var)
             h *= 0.5
             if h < 1e-4:
                 break

@@ -254,9 +254,9 @@ def run_case_study(
     from cloudtraj.report import figures
 
     opts = (
-        PlanOptions(pop_size=24, generations=12, refine_iterations=10)
+        PlanOptions(pop_size=24, generations=12, refine_iterations=40)
         if quick
-        else PlanOptions(pop_size=64, generations=150, refine_iterations=40)
+        else PlanOptions(pop_size=64, generations=150, refine_iterations=300)
     )
     say = progress or (lambda msg: None)
     out.mkdir(parents=True, exist_ok=True)
