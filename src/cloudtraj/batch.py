@@ -402,13 +402,12 @@ def warm(ref: str, h: str) -> bool:
     worker before the tasks, so that no task pays for them)."""
     cell = _load_cell(ref, h)
     with contextlib.suppress(Exception):
-        import numpy as np
+        from cloudtraj.planning.api import PlanOptions, plan
 
-        q = cell.station_q(next(iter(cell.stations)))[None]
-        frames = cell.robot.link_frames(q, cell.base)
-        cell.check_frames(frames)
-        cell.check_frames(frames, exact=False, at_least=np.array([cell.margin]))
-        cell.robot.inverse_dynamics(q, 0 * q, 0 * q)
+        # a tiny plan between the first two stations goes through every kernel of a plan
+        a, b = list(cell.stations)[:2]
+        tiny = PlanOptions(pop_size=16, generations=1, refine_iterations=1, verify_dt=0.01)
+        plan(cell, a, b, profile="bspline", n_via=1, options=tiny, processes=1)
     return True
 
 

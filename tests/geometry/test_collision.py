@@ -79,16 +79,22 @@ def _brute(obstacles, bodies, checked, poses, margin):
     return dmin, box_min, box_hit
 
 
-@pytest.mark.parametrize("seed", range(16))
-def test_against_brute_force(seed: int) -> None:
+def _scene_model(seed: int, n: int):
+    """A random scene, its model (3 cm grid, 0.2 m cap), n random poses, the checked pairs."""
     rng, obstacles, bodies, self_pairs, obstacle_pairs, margin = _scene(seed)
     model = CollisionModel(
         obstacles, bodies, self_pairs, obstacle_pairs, margin=margin, resolution=0.03,
         max_distance=0.2,
     )  # fmt: skip
-    n = 200
     poses = np.stack([[_pose(rng, -0.7, 0.7) for _ in bodies] for _ in range(n)])
     checked = _checked(obstacles, bodies, self_pairs, obstacle_pairs)
+    return rng, obstacles, bodies, margin, model, poses, checked
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_against_brute_force(seed: int) -> None:
+    rng, obstacles, bodies, margin, model, poses, checked = _scene_model(seed, 200)
+    n = len(poses)
     d, box_min, box_hit = _brute(obstacles, bodies, checked, poses, margin)
 
     rep = model.check(poses)
@@ -197,14 +203,7 @@ def _pair_distances(obstacles, bodies, checked, poses):
 def test_sweep_against_brute_force(seed: int) -> None:
     """With a per-pair sweep every answer refers to min_p (d_p - sweep_p), exactly as the
     module's guarantees say; the cheap boxes (exact_boxes=False) change nothing else."""
-    rng, obstacles, bodies, self_pairs, obstacle_pairs, margin = _scene(100 + seed)
-    model = CollisionModel(
-        obstacles, bodies, self_pairs, obstacle_pairs, margin=margin, resolution=0.03,
-        max_distance=0.2,
-    )  # fmt: skip
-    n = 150
-    poses = np.stack([[_pose(rng, -0.7, 0.7) for _ in bodies] for _ in range(n)])
-    checked = _checked(obstacles, bodies, self_pairs, obstacle_pairs)
+    rng, obstacles, bodies, margin, model, poses, checked = _scene_model(100 + seed, 150)
     assert [(a, j) for a, j, _ in checked] == [
         (int(p[3]), int(p[4]) - (len(obstacles) if p[2] >= 0 else 0)) for p in model._pairs
     ]

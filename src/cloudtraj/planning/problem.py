@@ -156,8 +156,6 @@ class PlanProblem:
         self.evaluations = 0
         self.extra_seeds = np.zeros((0, self.n_var))
         self._shared: Any = None
-        lim = self.robot.limits
-        self._span = lim.upper - lim.lower
 
     # ------------------------------------------------------------------ decoding
     def split(self, X: Array) -> tuple[Array, Array]:
@@ -308,33 +306,27 @@ class PlanProblem:
         anchor = np.empty(M, dtype=np.int64)
         swa = np.empty((M, P))
         anchor_sweeps(steps, offs, self.COARSE, sw, anchor, swa)
-        A = np.flatnonzero(anchor == np.arange(M))
-        rep = model.check(
-            poses[A],
-            self.precise,
-            exact=False,
-            at_least=margin,
-            sweep=swa[A],
-            validate=False,
-            exact_boxes=False,
-            sweep_per_motion=True,
-        )
-        redo = np.zeros(M, dtype=bool)
-        redo[A[rep.collision]] = True
-        fine = np.flatnonzero(redo[anchor])
-        eff = np.full(M, margin)
-        hit = np.zeros(M)
-        if len(fine):
-            rep = model.check(
-                poses[fine],
+
+        def check(idx: NDArray[np.int64], sweep: Array) -> Any:
+            return model.check(
+                poses[idx],
                 self.precise,
                 exact=False,
                 at_least=margin,
-                sweep=sw[fine],
+                sweep=sweep[idx],
                 validate=False,
                 exact_boxes=False,
                 sweep_per_motion=True,
             )
+
+        A = np.flatnonzero(anchor == np.arange(M))
+        redo = np.zeros(M, dtype=bool)
+        redo[A[check(A, swa).collision]] = True
+        fine = np.flatnonzero(redo[anchor])
+        eff = np.full(M, margin)
+        hit = np.zeros(M)
+        if len(fine):
+            rep = check(fine, sw)
             eff[fine] = np.minimum(rep.clearance_m, margin)
             hit[fine] = rep.collision
         cmin = np.minimum.reduceat(eff, offs[:-1])
