@@ -343,7 +343,7 @@ def test_processes_give_the_same_plan(cell, monkeypatch):
     original = parallel.SharedEvaluation.evaluate
 
     def spy(self, problem, X):
-        shared.append(self._pool is not None and len(X) >= 2 * self.MIN_CHUNK)
+        shared.append(bool(self._children) and len(X) >= 2 * self.MIN_CHUNK)
         return original(self, problem, X)
 
     monkeypatch.setattr(parallel.SharedEvaluation, "evaluate", spy)
@@ -358,3 +358,25 @@ def test_processes_give_the_same_plan(cell, monkeypatch):
         plan(cell, "M1", "M2", options=FAST, processes=0)
     monkeypatch.setattr(parallel.multiprocessing.current_process(), "daemon", True)
     assert parallel.usable_processes(2) == 1
+
+
+def test_shared_evaluation_survives_a_killed_child(cell):
+    """A forked child that dies (killed, out of memory) is not waited for: the population
+    is evaluated in the parent, to the same bits."""
+    import os
+    import signal
+
+    from cloudtraj.planning.parallel import SharedEvaluation
+
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
+    X = np.random.default_rng(3).uniform(P.xl, P.xu, (32, P.n_var))
+    alone = P._evaluate(X)
+    with SharedEvaluation([P], 2) as shared:
+        first = P.evaluate(X)
+        (pid,) = [proc.pid for proc, _ in shared._children]
+        os.kill(pid, signal.SIGKILL)  # the pool notices when it next waits for it
+        after = P.evaluate(X)
+        assert not shared._children  # given up; the rest runs here
+    for r in (first, after):
+        for key in ("F", "G"):
+            np.testing.assert_array_equal(r[key], alone[key])

@@ -39,17 +39,30 @@ def usable_processes(requested: int | None = None) -> int:
     return _threads() if requested is None else int(requested)
 
 
-def _child_init() -> None:  # pragma: no cover - runs in the children
+def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
+    """Evaluate (problem id, X) requests from the parent until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _child_evaluate(key: int, X: np.ndarray) -> dict[str, np.ndarray]:  # pragma: no cover
-    return _PROBLEMS[key]._evaluate(X)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        key, X = msg
+        try:
+            conn.send(("ok", _PROBLEMS[key]._evaluate(X)))
+        except Exception as exc:  # handed to the parent, which raises it
+            conn.send(("error", exc))
 
 
 class SharedEvaluation:
     """While entered, ``problem.evaluate`` of each given problem splits populations of at
     least ``2 * MIN_CHUNK`` candidates over this process and ``processes - 1`` forked ones.
+
+    Each child has a pipe of its own (no lock is shared, so a child that dies, killed or
+    out of memory, cannot block the others): the parent sees it die as the end of its
+    pipe, stops sharing and evaluates on alone.
 
     Parameters
     ----------
@@ -62,14 +75,19 @@ class SharedEvaluation:
     def __init__(self, problems: Sequence[Any], processes: int) -> None:
         self.problems = list(problems)
         self.processes = max(1, int(processes))
-        self._pool: Any = None
+        self._children: list[tuple[Any, Any]] = []  # (process, its pipe's end here)
 
     def __enter__(self) -> SharedEvaluation:
         if self.processes > 1:
             for p in self.problems:
                 _PROBLEMS[id(p)] = p
             ctx = multiprocessing.get_context("fork")
-            self._pool = ctx.Pool(self.processes - 1, initializer=_child_init)
+            for _ in range(self.processes - 1):
+                here, there = ctx.Pipe()
+                proc = ctx.Process(target=_child_loop, args=(there,), daemon=True)
+                proc.start()
+                there.close()
+                self._children.append((proc, here))
             for p in self.problems:
                 p._shared = self
         return self
@@ -78,18 +96,41 @@ class SharedEvaluation:
         for p in self.problems:
             p._shared = None
             _PROBLEMS.pop(id(p), None)
-        if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
-            self._pool = None
+        self._close()
+
+    def _close(self) -> None:
+        for _, conn in self._children:
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+            conn.close()
+        for proc, _ in self._children:
+            proc.join(timeout=1.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+        self._children = []
 
     def evaluate(self, problem: Any, X: np.ndarray) -> dict[str, np.ndarray]:
         """``problem._evaluate(X)``, in chunks over the processes."""
-        n = min(self.processes, len(X) // self.MIN_CHUNK)
-        if n <= 1 or self._pool is None:
+        n = min(len(self._children) + 1, len(X) // self.MIN_CHUNK)
+        if n <= 1:
             return problem._evaluate(X)
         cuts = np.linspace(0, len(X), n + 1).astype(np.int64)
         chunks = [X[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
-        futures = [self._pool.apply_async(_child_evaluate, (id(problem), c)) for c in chunks[1:]]
-        parts = [problem._evaluate(chunks[0])] + [f.get() for f in futures]
+        busy = self._children[: n - 1]
+        try:
+            for (_, conn), chunk in zip(busy, chunks[1:], strict=True):
+                conn.send((id(problem), chunk))
+            parts = [problem._evaluate(chunks[0])]
+            for _, conn in busy:
+                status, value = conn.recv()
+                if status == "error":
+                    raise value
+                parts.append(value)
+        except (EOFError, OSError):
+            # a child died: go on in this process alone
+            self._close()
+            return problem._evaluate(X)
         return {k: np.concatenate([r[k] for r in parts]) for k in parts[0]}
