@@ -458,7 +458,7 @@ class CollisionModel:
             colliding candidate needs a verdict, not its exact depth.
         at_least : (N,) float, m, optional
             Per configuration, a distance (>= margin) above which the exact clearance is not
-            needed: clusters and points provably farther are skipped. ``clearance_m`` stays
+            needed: tree nodes and points provably farther are skipped. ``clearance_m`` stays
             exact (as documented) where it is below ``at_least``; elsewhere it is an upper
             bound that is >= ``at_least``. ``collision`` is unchanged.
         sweep : (N, P) float >= 0, m, optional
