@@ -83,10 +83,6 @@ def test_peaks_vs_dense_sampling(name: str) -> None:
     for exact, sampled in zip(pk, _dense_max(tr), strict=True):
         assert np.all(sampled <= exact * (1 + 1e-12) + 1e-12)
         np.testing.assert_allclose(sampled, exact, rtol=1e-6)
-    short = tr.peaks(jerk=False)
-    np.testing.assert_array_equal(short.qd, pk.qd)
-    np.testing.assert_array_equal(short.qdd, pk.qdd)
-    assert np.isnan(short.qddd).all()
 
 
 @pytest.mark.parametrize("deg", [1, 2, 3, 4, 5, 6, 7])

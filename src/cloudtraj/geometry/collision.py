@@ -189,7 +189,7 @@ class _Target:
         axes = [origin[i] + h * np.arange(dims[i]) for i in range(3)]
         n = int(np.prod(dims))
         grid = np.empty(n, dtype=np.uint8)
-        self.quantum = pad / _LEVELS
+        quantum = pad / _LEVELS
         ny, nz = int(dims[1]), int(dims[2])
         step = max(1, 400_000 // (ny * nz))
         gy, gz = np.meshgrid(axes[1], axes[2], indexing="ij")
@@ -200,7 +200,7 @@ class _Target:
             nodes[:, :, 1] = gy.ravel()[None]
             nodes[:, :, 2] = gz.ravel()[None]
             d, _ = tree.query(nodes.reshape(-1, 3), distance_upper_bound=pad)
-            steps = np.minimum(np.floor(d / self.quantum), _LEVELS)  # inf -> _LEVELS
+            steps = np.minimum(np.floor(d / quantum), _LEVELS)  # inf -> _LEVELS
             grid[i0 * ny * nz : (i0 + len(xs)) * ny * nz] = steps.astype(np.uint8)
         self.grid = grid
         cell = np.floor((pts - origin) / h + 0.5).astype(np.int64)
@@ -321,7 +321,6 @@ class CollisionModel:
         gsz = [len(t.grid) for t in targets]
         self._t_goff = np.cumsum([0] + gsz).astype(np.int64)
         self._grid = np.concatenate([t.grid for t in targets]) if nt else np.zeros(0, np.uint8)
-        self._quantum = pad / _LEVELS
         self._t_soff = np.cumsum([0] + [len(t.start) for t in targets]).astype(np.int64)
         self._start = np.concatenate([t.start for t in targets]) if nt else np.zeros(0, np.int32)
         self._t_poff = np.cumsum([0] + [len(t.points) for t in targets]).astype(np.int64)

@@ -463,7 +463,7 @@ class PiecewisePolynomial:
         hmat = h**ij / ij  # (..., S, r, r)
         return np.einsum("...sni,...sij,...snj->...n", p, hmat, p)
 
-    def peaks(self, per_segment: bool = False, jerk: bool = True) -> Peaks:
+    def peaks(self, per_segment: bool = False) -> Peaks:
         """Exact peak magnitudes of velocity, acceleration and jerk.
 
         For each derivative f = q^(ν), ν = 1, 2, 3, max |f| on a segment is attained at a
@@ -475,8 +475,6 @@ class PiecewisePolynomial:
         ----------
         per_segment : bool
             Return per-segment peaks (..., S, n_joints) instead of (..., n_joints).
-        jerk : bool
-            With False, the jerk peak is skipped and ``qddd`` is NaN (a third less work).
 
         Returns
         -------
@@ -486,7 +484,7 @@ class PiecewisePolynomial:
         """
         h = self.segment_times[..., None]  # (..., S, 1)
         out = []
-        for nu in (1, 2, 3) if jerk else (1, 2):
+        for nu in (1, 2, 3):
             f = _deriv_coeffs(self.coeffs, nu)  # (..., S, n, r+1)
             g = _deriv_coeffs(f, 1)  # (..., S, n, r)
             # Normalise to s = τ/h ∈ [0, 1].
@@ -506,6 +504,4 @@ class PiecewisePolynomial:
             vals = np.abs(_horner(f[..., None, :], s * h[..., None]))
             peak = np.max(vals, axis=-1)
             out.append(peak if per_segment else np.max(peak, axis=-2))
-        if not jerk:
-            out.append(np.full_like(out[0], np.nan))
         return Peaks(*out)
