@@ -206,6 +206,19 @@ def test_compiled_rnea_matches_numpy_rnea(robot, rng):
     )
 
 
+def test_compiled_lanes_do_not_mix_configurations(robot, rng):
+    """FK and RNEA run 32 configurations at a time: any batch size, and any place in a
+    batch, gives a configuration the same bits as alone."""
+    q, qd, qdd = (rng.uniform(-3, 3, (70, 6)) for _ in range(3))
+    frames = robot.link_frames(q, which=[1, 4, 7])
+    tau = robot.inverse_dynamics(q, qd, qdd)
+    for lo, hi in ((0, 1), (5, 36), (31, 64), (69, 70)):
+        np.testing.assert_array_equal(robot.link_frames(q[lo:hi], which=[1, 4, 7]), frames[lo:hi])
+        np.testing.assert_array_equal(
+            robot.inverse_dynamics(q[lo:hi], qd[lo:hi], qdd[lo:hi]), tau[lo:hi]
+        )
+
+
 def test_urdf_chain_gets_a_verified_analytic_ik(ros_urdf, rng):
     """The ROS-Industrial URDF names no OPW parameters; they are recognised from the chain."""
     r = Robot.from_urdf(ros_urdf)

@@ -80,167 +80,240 @@ def _turn(R, ax, s, c):  # pragma: no cover - compiled
         R[r, j] = b * c - a * s
 
 
+# configurations per pass of fk_principal and rnea (measured against one at a time, rnea:
+# 8 lanes 1.4x, 32 2.5x)
+LANES = 32
+
+
 @nb.njit(cache=True, nogil=True)
 def fk_principal(t, ax, sg, flange, base, s, c, out, slot):  # pragma: no cover
     """FK of an aligned chain whose joint axes are +-e_x, +-e_y or +-e_z.
 
     t (n, 3) joint offsets; ax (n,) axis index; sg (n,) axis sign; s, c (N, n) sin, cos of q.
     Frame f (0 base, 1..n links, n + 1 flange) is written to ``out[:, slot[f]]`` when
-    ``slot[f] >= 0``; out is (N, max(slot) + 1, 4, 4).
+    ``slot[f] >= 0``; out is (N, max(slot) + 1, 4, 4). LANES configurations at a time,
+    as :func:`rnea`.
     """
     N, n = s.shape
-    R = np.empty((3, 3))
-    p = np.empty(3)
-    for m in range(N):
+    L = LANES
+    R = np.empty((3, 3, L))
+    p = np.empty((3, L))
+    sl = np.empty(L)
+    cl = np.empty(L)
+    G = out.shape[1]
+    for m0 in range(0, N, L):
+        cnt = min(L, N - m0)
         for r in range(3):
-            p[r] = base[r, 3]
-            for k in range(3):
-                R[r, k] = base[r, k]
-        if slot[0] >= 0:
-            for r in range(3):
-                out[m, slot[0], r, 3] = p[r]
+            for l in range(L):
+                p[r, l] = base[r, 3]
                 for k in range(3):
-                    out[m, slot[0], r, k] = R[r, k]
+                    R[r, k, l] = base[r, k]
+        if slot[0] >= 0:
+            _store_frames(R, p, out, m0, cnt, slot[0])
         for i in range(n):
             for r in range(3):
-                p[r] += R[r, 0] * t[i, 0] + R[r, 1] * t[i, 1] + R[r, 2] * t[i, 2]
-            _turn(R, ax[i], sg[i] * s[m, i], c[m, i])
-            g = slot[i + 1]
-            if g >= 0:
-                for r in range(3):
-                    out[m, g, r, 3] = p[r]
-                    for k in range(3):
-                        out[m, g, r, k] = R[r, k]
+                for l in range(L):
+                    p[r, l] += R[r, 0, l] * t[i, 0] + R[r, 1, l] * t[i, 1] + R[r, 2, l] * t[i, 2]
+            for l in range(L):
+                mm = m0 + min(l, cnt - 1)
+                sl[l] = sg[i] * s[mm, i]
+                cl[l] = c[mm, i]
+            a_i = (ax[i] + 1) % 3
+            a_j = (ax[i] + 2) % 3
+            for r in range(3):
+                for l in range(L):
+                    a = R[r, a_i, l]
+                    b = R[r, a_j, l]
+                    R[r, a_i, l] = a * cl[l] + b * sl[l]
+                    R[r, a_j, l] = b * cl[l] - a * sl[l]
+            if slot[i + 1] >= 0:
+                _store_frames(R, p, out, m0, cnt, slot[i + 1])
         g = slot[n + 1]
         if g >= 0:
-            for r in range(3):
-                out[m, g, r, 3] = (
-                    p[r] + R[r, 0] * flange[0, 3] + R[r, 1] * flange[1, 3] + R[r, 2] * flange[2, 3]
-                )
-                for k in range(3):
-                    out[m, g, r, k] = (
-                        R[r, 0] * flange[0, k] + R[r, 1] * flange[1, k] + R[r, 2] * flange[2, k]
+            for l in range(cnt):
+                m = m0 + l
+                for r in range(3):
+                    out[m, g, r, 3] = (
+                        p[r, l]
+                        + R[r, 0, l] * flange[0, 3]
+                        + R[r, 1, l] * flange[1, 3]
+                        + R[r, 2, l] * flange[2, 3]
                     )
-        for g in range(out.shape[1]):
-            out[m, g, 3, 0] = 0.0
-            out[m, g, 3, 1] = 0.0
-            out[m, g, 3, 2] = 0.0
-            out[m, g, 3, 3] = 1.0
+                    for k in range(3):
+                        out[m, g, r, k] = (
+                            R[r, 0, l] * flange[0, k]
+                            + R[r, 1, l] * flange[1, k]
+                            + R[r, 2, l] * flange[2, k]
+                        )
+        for l in range(cnt):
+            for g in range(G):
+                out[m0 + l, g, 3, 0] = 0.0
+                out[m0 + l, g, 3, 1] = 0.0
+                out[m0 + l, g, 3, 2] = 0.0
+                out[m0 + l, g, 3, 3] = 1.0
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _cross(a, b, out):  # pragma: no cover - compiled
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
+def _store_frames(R, p, out, m0, cnt, g):  # pragma: no cover - compiled
+    for l in range(cnt):
+        for r in range(3):
+            out[m0 + l, g, r, 3] = p[r, l]
+            for k in range(3):
+                out[m0 + l, g, r, k] = R[r, k, l]
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _lane_cross(a, b, out):  # pragma: no cover - compiled
+    """out = a x b for (3, LANES) lanes."""
+    for l in range(LANES):
+        out[0, l] = a[1, l] * b[2, l] - a[2, l] * b[1, l]
+        out[1, l] = a[2, l] * b[0, l] - a[0, l] * b[2, l]
+        out[2, l] = a[0, l] * b[1, l] - a[1, l] * b[0, l]
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _lane_cross_c(a, v, out):  # pragma: no cover - compiled
+    """out = a x v for (3, LANES) lanes a and a constant (3,) vector v."""
+    for l in range(LANES):
+        out[0, l] = a[1, l] * v[2] - a[2, l] * v[1]
+        out[1, l] = a[2, l] * v[0] - a[0, l] * v[2]
+        out[2, l] = a[0, l] * v[1] - a[1, l] * v[0]
 
 
 @nb.njit(cache=True, nogil=True)
 def rnea(A, B, C, t, axes, mass, com, inertia, gravity, q, qd, qdd, tau):  # pragma: no cover
-    """Recursive Newton-Euler in link frames: (N, n) states -> tau (N, n), N m."""
+    """Recursive Newton-Euler in link frames: (N, n) states -> tau (N, n), N m.
+
+    LANES configurations at a time: every quantity is a (..., LANES) array with the
+    configurations innermost, so that the compiler keeps them in SIMD registers (each
+    configuration's sums are still taken in the same order as one at a time)."""
     N, n = q.shape
-    Rrel = np.empty((n, 3, 3))  # rotation of link i in link i-1
-    w = np.zeros((n, 3))
-    dw = np.zeros((n, 3))
-    a = np.zeros((n, 3))
-    F = np.zeros((n, 3))
-    Nm = np.zeros((n, 3))
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
-    wp = np.empty(3)
-    dwp = np.empty(3)
-    ap = np.empty(3)
-    f = np.empty(3)
-    nn = np.empty(3)
-    sn = np.empty(n)
-    cs = np.empty(n)
-    for m in range(N):
-        sincos(q[m], sn, cs)
+    L = LANES
+    sn = np.empty((n, L))
+    cs = np.empty((n, L))
+    qv = np.empty((n, L))
+    qdv = np.empty((n, L))
+    qddv = np.empty((n, L))
+    R = np.empty((n, 3, 3, L))
+    w = np.zeros((n, 3, L))
+    dw = np.zeros((n, 3, L))
+    a = np.zeros((n, 3, L))
+    F = np.zeros((n, 3, L))
+    Nm = np.zeros((n, 3, L))
+    wp = np.empty((3, L))
+    dwp = np.empty((3, L))
+    ap = np.empty((3, L))
+    tmp = np.empty((3, L))
+    tmp2 = np.empty((3, L))
+    nn = np.empty((3, L))
+    f = np.empty((3, L))
+    mom = np.empty((3, L))
+    for m0 in range(0, N, L):
+        cnt = min(L, N - m0)
         for i in range(n):
-            s = sn[i]
-            omc = 1.0 - cs[i]
+            for l in range(L):
+                mm = m0 + min(l, cnt - 1)  # the last pass repeats its last configuration
+                qv[i, l] = q[mm, i]
+                qdv[i, l] = qd[mm, i]
+                qddv[i, l] = qdd[mm, i]
+        sincos(qv, sn, cs)
+        for i in range(n):
             for r in range(3):
                 for c in range(3):
-                    Rrel[i, r, c] = A[i, r, c] + s * B[i, r, c] + omc * C[i, r, c]
+                    for l in range(L):
+                        R[i, r, c, l] = (
+                            A[i, r, c] + sn[i, l] * B[i, r, c] + (1.0 - cs[i, l]) * C[i, r, c]
+                        )
         # forward pass, in link frames
         for i in range(n):
-            R = Rrel[i]
             if i == 0:
                 for r in range(3):
-                    wp[r] = 0.0
-                    dwp[r] = 0.0
-                    ap[r] = -gravity[r]
+                    for l in range(L):
+                        wp[r, l] = 0.0
+                        dwp[r, l] = 0.0
+                        ap[r, l] = -gravity[r]
             else:
+                _lane_cross_c(dw[i - 1], t[i], tmp)
+                _lane_cross_c(w[i - 1], t[i], tmp2)
+                _lane_cross(w[i - 1], tmp2, nn)
                 for r in range(3):
-                    wp[r] = w[i - 1, r]
-                    dwp[r] = dw[i - 1, r]
-                # acceleration of this origin, in the parent frame
-                _cross(dw[i - 1], t[i], tmp)
-                _cross(w[i - 1], t[i], tmp2)
-                _cross(w[i - 1], tmp2, nn)
-                for r in range(3):
-                    ap[r] = a[i - 1, r] + tmp[r] + nn[r]
-            # into this frame: x_i = R^T x_{i-1}
+                    for l in range(L):
+                        wp[r, l] = w[i - 1, r, l]
+                        dwp[r, l] = dw[i - 1, r, l]
+                        ap[r, l] = a[i - 1, r, l] + tmp[r, l] + nn[r, l]
             for r in range(3):
-                w_r = 0.0
-                dw_r = 0.0
-                a_r = 0.0
-                for k in range(3):
-                    w_r += R[k, r] * wp[k]
-                    dw_r += R[k, r] * dwp[k]
-                    a_r += R[k, r] * ap[k]
-                w[i, r] = w_r
-                dw[i, r] = dw_r
-                a[i, r] = a_r
-            if i == 0:
-                pass
-            # joint motion
-            _cross(w[i], axes[i], tmp)
+                for l in range(L):
+                    w_r = 0.0
+                    dw_r = 0.0
+                    a_r = 0.0
+                    for k in range(3):
+                        w_r += R[i, k, r, l] * wp[k, l]
+                        dw_r += R[i, k, r, l] * dwp[k, l]
+                        a_r += R[i, k, r, l] * ap[k, l]
+                    w[i, r, l] = w_r
+                    dw[i, r, l] = dw_r
+                    a[i, r, l] = a_r
+            _lane_cross_c(w[i], axes[i], tmp)
             for r in range(3):
-                dw[i, r] += axes[i, r] * qdd[m, i] + tmp[r] * qd[m, i]
-                w[i, r] += axes[i, r] * qd[m, i]
-            # com acceleration and forces
-            _cross(dw[i], com[i], tmp)
-            _cross(w[i], com[i], tmp2)
-            _cross(w[i], tmp2, nn)
+                for l in range(L):
+                    dw[i, r, l] += axes[i, r] * qddv[i, l] + tmp[r, l] * qdv[i, l]
+                    w[i, r, l] += axes[i, r] * qdv[i, l]
+            _lane_cross_c(dw[i], com[i], tmp)
+            _lane_cross_c(w[i], com[i], tmp2)
+            _lane_cross(w[i], tmp2, nn)
             for r in range(3):
-                F[i, r] = mass[i] * (a[i, r] + tmp[r] + nn[r])
+                for l in range(L):
+                    F[i, r, l] = mass[i] * (a[i, r, l] + tmp[r, l] + nn[r, l])
             for r in range(3):
-                acc1 = 0.0
-                acc2 = 0.0
-                for k in range(3):
-                    acc1 += inertia[i, r, k] * dw[i, k]
-                    acc2 += inertia[i, r, k] * w[i, k]
-                tmp[r] = acc1
-                tmp2[r] = acc2
-            _cross(w[i], tmp2, nn)
-            for r in range(3):
-                Nm[i, r] = tmp[r] + nn[r]
-        # backward pass
-        for r in range(3):
-            f[r] = 0.0
-            nn[r] = 0.0
-        for i in range(n - 1, -1, -1):
-            if i < n - 1:
-                # child force/moment (in child frame) into this frame, about this origin
-                R = Rrel[i + 1]
-                for r in range(3):
+                for l in range(L):
                     acc1 = 0.0
                     acc2 = 0.0
                     for k in range(3):
-                        acc1 += R[r, k] * f[k]
-                        acc2 += R[r, k] * nn[k]
-                    tmp[r] = acc1
-                    tmp2[r] = acc2
-                _cross(t[i + 1], tmp, wp)
-                for r in range(3):
-                    f[r] = tmp[r]
-                    nn[r] = tmp2[r] + wp[r]
-            _cross(com[i], F[i], tmp)
+                        acc1 += inertia[i, r, k] * dw[i, k, l]
+                        acc2 += inertia[i, r, k] * w[i, k, l]
+                    tmp[r, l] = acc1
+                    tmp2[r, l] = acc2
+            _lane_cross(w[i], tmp2, nn)
             for r in range(3):
-                nn[r] += Nm[i, r] + tmp[r]
-                f[r] += F[i, r]
-            tau[m, i] = nn[0] * axes[i, 0] + nn[1] * axes[i, 1] + nn[2] * axes[i, 2]
+                for l in range(L):
+                    Nm[i, r, l] = tmp[r, l] + nn[r, l]
+        # backward pass
+        for r in range(3):
+            for l in range(L):
+                f[r, l] = 0.0
+                mom[r, l] = 0.0
+        for i in range(n - 1, -1, -1):
+            if i < n - 1:
+                for r in range(3):
+                    for l in range(L):
+                        acc1 = 0.0
+                        acc2 = 0.0
+                        for k in range(3):
+                            acc1 += R[i + 1, r, k, l] * f[k, l]
+                            acc2 += R[i + 1, r, k, l] * mom[k, l]
+                        tmp[r, l] = acc1
+                        tmp2[r, l] = acc2
+                # t x tmp = -(tmp x t)
+                for l in range(L):
+                    wp[0, l] = t[i + 1, 1] * tmp[2, l] - t[i + 1, 2] * tmp[1, l]
+                    wp[1, l] = t[i + 1, 2] * tmp[0, l] - t[i + 1, 0] * tmp[2, l]
+                    wp[2, l] = t[i + 1, 0] * tmp[1, l] - t[i + 1, 1] * tmp[0, l]
+                for r in range(3):
+                    for l in range(L):
+                        f[r, l] = tmp[r, l]
+                        mom[r, l] = tmp2[r, l] + wp[r, l]
+            for l in range(L):
+                tmp[0, l] = com[i, 1] * F[i, 2, l] - com[i, 2] * F[i, 1, l]
+                tmp[1, l] = com[i, 2] * F[i, 0, l] - com[i, 0] * F[i, 2, l]
+                tmp[2, l] = com[i, 0] * F[i, 1, l] - com[i, 1] * F[i, 0, l]
+            for r in range(3):
+                for l in range(L):
+                    mom[r, l] += Nm[i, r, l] + tmp[r, l]
+                    f[r, l] += F[i, r, l]
+            for l in range(cnt):
+                tau[m0 + l, i] = (
+                    mom[0, l] * axes[i, 0] + mom[1, l] * axes[i, 1] + mom[2, l] * axes[i, 2]
+                )
 
 
 @nb.njit(cache=True, nogil=True)
