@@ -7,7 +7,7 @@ import pytest
 from scipy.interpolate import make_interp_spline
 
 from cloudtraj.errors import InputError
-from cloudtraj.trajectory.bspline import QuinticBSpline
+from cloudtraj.trajectory.bspline import QuinticBSpline, basis_derivatives, clamped_knots
 from cloudtraj.trajectory.profiles import Quintic
 
 RNG = np.random.default_rng(5)
@@ -37,6 +37,36 @@ def test_matches_scipy_make_interp_spline(m: int) -> None:
         for nu, arr in enumerate(got):
             want = ref(t[b], nu)
             np.testing.assert_allclose(arr[b], want, atol=1e-9 * (1 + np.max(np.abs(want))))
+
+
+def _numpy_fit(ts: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Control points and power-basis coefficients from the numpy basis_derivatives and a
+    batched numpy.linalg.solve of the same collocation system."""
+    batch, m, n = ts.shape[:-1], ts.shape[-1], q.shape[-1]
+    knots = clamped_knots(ts)
+    span = np.broadcast_to(np.clip(np.arange(m) + 5, 5, m + 3), batch + (m,))
+    D = basis_derivatives(knots, ts, 2, span=span)
+    A = np.concatenate([D[..., :, 0, :], D[..., 0, 1:3, :], D[..., -1, 1:3, :]], axis=-2)
+    ctrl = np.linalg.solve(A, np.concatenate([q, np.zeros(batch + (4, n))], axis=-2))
+    Dl = basis_derivatives(knots, ts[..., :-1], 5, span=span[..., :-1])
+    fact = np.array([1.0, 1.0, 2.0, 6.0, 24.0, 120.0])
+    return ctrl, np.einsum("...skc,...cj->...sjk", Dl, ctrl) / fact
+
+
+@pytest.mark.parametrize("batch", [(), (4,), (2, 3)])
+@pytest.mark.parametrize("m", [2, 3, 6])
+def test_compiled_fit_matches_the_numpy_basis(batch: tuple[int, ...], m: int) -> None:
+    w = RNG.uniform(0.05, 2.0, size=batch + (m - 1,))
+    ts = np.concatenate([np.zeros(batch + (1,)), np.cumsum(w, axis=-1)], axis=-1)
+    q = RNG.uniform(-3.0, 3.0, size=batch + (m, 6))
+    spl = QuinticBSpline(ts, q)
+    ctrl, coeffs = _numpy_fit(ts, q)
+    assert spl.coeffs.shape == coeffs.shape and spl.control_points.shape == ctrl.shape
+    np.testing.assert_allclose(spl.control_points, ctrl, rtol=0, atol=1e-12)
+    # coefficient k scales like 1 / w^k: compare each power relative to its own size
+    scale = np.max(np.abs(coeffs), axis=tuple(range(coeffs.ndim - 1)))
+    err = np.abs(spl.coeffs - coeffs) / (1 + scale)
+    assert err.max() <= 1e-12, err.max()
 
 
 def test_interpolation_rest_and_c4_continuity() -> None:
