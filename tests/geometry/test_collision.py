@@ -221,6 +221,15 @@ def test_sweep_against_brute_force(seed: int) -> None:
         fast = model.check(poses, sweep=sweep, exact=False, at_least=margin, exact_boxes=boxes)
         np.testing.assert_array_equal(fast.collision, swept < margin)
         assert np.all(fast.clearance_m[~fast.collision] >= margin)
+        # some rows, out of order and repeated, checked in place: the same answers
+        rows = rng.integers(0, len(poses), 40)
+        sub = model.check(poses, sweep=sweep, exact_boxes=boxes, rows=rows)
+        np.testing.assert_array_equal(sub.collision, swept[rows] < margin)
+        ok = exact[rows]
+        np.testing.assert_allclose(sub.clearance_m[ok], swept[rows][ok], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(sub.clearance_m, rep.clearance_m[rows])
+    with pytest.raises(InputError, match="rows"):
+        model.check(poses, rows=[0, len(poses)])
     # zero sweep is no sweep
     plain = model.check(poses)
     zero = model.check(poses, sweep=np.zeros_like(D))

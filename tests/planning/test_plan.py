@@ -238,6 +238,20 @@ def test_grid_samples_match_the_profile(cell):
         assert over[c] == pytest.approx(excess.max(), abs=1e-12)
 
 
+def test_peak_ratios_against_numpy():
+    from cloudtraj.planning._kernels import peak_ratios
+
+    rng = np.random.default_rng(3)
+    K = np.array([1, 4, 9])
+    offs = np.concatenate([[0], np.cumsum(K)]).astype(np.int64)
+    x = rng.normal(0, 100, (offs[-1], 6))
+    lim = rng.uniform(50, 200, 6)
+    out = np.empty(len(K))
+    peak_ratios(x, lim, offs, out)
+    want = [np.max(np.abs(x[a:b]) / lim) for a, b in zip(offs[:-1], offs[1:], strict=True)]
+    np.testing.assert_array_equal(out, want)
+
+
 def test_anchor_sweeps_against_a_loop():
     from cloudtraj.planning._kernels import anchor_sweeps
 

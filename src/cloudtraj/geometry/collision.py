@@ -14,8 +14,11 @@ Two phases, both vectorised over configurations in one compiled (numba) kernel:
   its points bucketed per grid cell. Each source body carries a binary tree of bounding
   spheres, descended nearest child first. For a point or sphere centre ``q`` with nearest
   node ``g``, ``d(g) - |q - g| <= d(q) <= d(g) + |q - g|`` (distance is 1-Lipschitz),
-  which bounds whole spheres from below and points from above; points that may be closer than
-  ``margin + tolerance`` get exact distances from the bucketed points.
+  which bounds whole spheres from below and points from above. A leaf sphere or a point
+  that this bound does not clear gets the best of the same bounds from the 8 nodes around
+  it (tighter, as a node on the far side of q from the points loses little) before it is
+  opened; points that may still be closer than ``margin + tolerance`` get exact distances
+  from the bucketed points.
 
 Guarantees of :meth:`CollisionModel.check` with ``precise=True`` (``d*`` is the true
 minimum point-to-point distance over the checked pairs, ``tol`` is
@@ -439,8 +442,9 @@ class CollisionModel:
         validate: bool = True,
         exact_boxes: bool = True,
         sweep_per_motion: bool = False,
+        rows: ArrayLike | None = None,
     ) -> CollisionReport:
-        """Check N configurations.
+        """Check N configurations (or the ``rows`` of them).
 
         Parameters
         ----------
@@ -478,13 +482,24 @@ class CollisionModel:
             world box of its box in its own frame instead of its exact world box: a
             superset, so nothing but ``aabb_collision`` changes (it then reports that
             looser test, True wherever eq. 6.6 is), at a fraction of the cost.
+        rows : (R,) int array_like, optional
+            Check only these configurations, in this order (without copying them out of
+            ``poses`` and ``sweep``, which keep their N rows); ``at_least`` and the report
+            then have R entries.
 
         Returns
         -------
         CollisionReport
         """
         T = self._poses(poses) if validate else np.ascontiguousarray(poses, dtype=np.float64)
-        n = T.shape[0]
+        n_all = T.shape[0]
+        if rows is None:
+            idx = np.arange(n_all, dtype=np.int64)
+        else:
+            idx = np.ascontiguousarray(np.asarray(rows), dtype=np.int64).ravel()
+            if len(idx) and not (0 <= idx.min() and idx.max() < n_all):
+                raise InputError(f"rows must lie in 0..{n_all - 1}", field="rows")
+        n = len(idx)
         if at_least is None:
             query = np.full(n, np.inf)
         else:
@@ -502,9 +517,9 @@ class CollisionModel:
             ncol, what = (
                 (len(self._motions), "n_motions") if sweep_per_motion else (npair, "n_pairs")
             )
-            if sw.shape != (n, ncol):
+            if sw.shape != (n_all, ncol):
                 raise InputError(
-                    f"sweep must have shape (N, {what}) = ({n}, {ncol}), got {sw.shape}",
+                    f"sweep must have shape (N, {what}) = ({n_all}, {ncol}), got {sw.shape}",
                     field="sweep",
                 )
             if not np.all(sw >= 0) or not np.all(np.isfinite(sw)):
@@ -534,9 +549,10 @@ class CollisionModel:
                     futs = [
                         pool.submit(
                             _kernel,
-                            T[a:b],
+                            T,
+                            idx[a:b],
                             query[a:b],
-                            sw[a:b] if sw_row else sw,
+                            sw,
                             sw_row,
                             sw_col,
                             boxes,
@@ -554,6 +570,7 @@ class CollisionModel:
             else:
                 _kernel(
                     T,
+                    idx,
                     query,
                     sw,
                     sw_row,
@@ -724,6 +741,46 @@ def _bounds_at(
     return lb, (dg + qt + e + 1e-6) if v < 255 else np.inf
 
 
+@numba.njit(cache=True)
+def _corner_lb(
+    qx: float,
+    qy: float,
+    qz: float,
+    t: int,
+    origin: NDArray[np.float64],
+    dims: NDArray[np.int64],
+    goff: NDArray[np.int64],
+    grid: NDArray[np.uint8],
+    h: float,
+    qt: float,
+) -> float:  # pragma: no cover - compiled
+    """Lower bound of the distance from q to target t's points (target frame) from the 8
+    grid nodes around q: max over them of (node distance - |q - node|), each a bound as
+    distance is 1-Lipschitz. Tighter than the nearest node's alone (a node on the far side
+    of q from the points loses little), and -inf outside the grid. For the points of the
+    precise phase, where it saves most of the exact searches of ``_nearest_within``."""
+    fx = (qx - origin[t, 0]) / h
+    fy = (qy - origin[t, 1]) / h
+    fz = (qz - origin[t, 2]) / h
+    ix = int(math.floor(fx))
+    iy = int(math.floor(fy))
+    iz = int(math.floor(fz))
+    ny, nz = dims[t, 1], dims[t, 2]
+    if ix < 0 or iy < 0 or iz < 0 or ix + 1 >= dims[t, 0] or iy + 1 >= ny or iz + 1 >= nz:
+        return -np.inf
+    best = -np.inf
+    for a in range(2):
+        ex = qx - (origin[t, 0] + (ix + a) * h)
+        for b in range(2):
+            ey = qy - (origin[t, 1] + (iy + b) * h)
+            row = goff[t] + ((ix + a) * ny + iy + b) * nz + iz
+            for c in range(2):
+                ez = qz - (origin[t, 2] + (iz + c) * h)
+                v = float(grid[row + c]) * qt - math.sqrt(ex * ex + ey * ey + ez * ez)
+                best = max(best, v)
+    return best - 1e-6
+
+
 @numba.njit(cache=True, inline="always")
 def _node_lb(
     nd: int,
@@ -795,13 +852,13 @@ def _nearest_within(
 
 @numba.njit(cache=True, nogil=True)
 def _kernel(
-    T, query, sweep, sw_row, sw_col, exact_boxes, local_box,
+    T, rows, query, sweep, sw_row, sw_col, exact_boxes, local_box,
     precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
     t_origin, t_dims, t_box, t_goff, grid, t_soff, start, t_poff, tpts,
     spts, nd_sph, nd_tab, root,
     out_coll, out_aabb, out_clear, out_pair,
 ):  # pragma: no cover - compiled  # fmt: skip
-    n, nb = T.shape[0], T.shape[1]
+    n, nb = len(rows), T.shape[1]
     npair = pairs.shape[0]
     blo = np.empty((nb, 3))
     bhi = np.empty((nb, 3))
@@ -813,10 +870,11 @@ def _kernel(
     R = np.empty((3, 3))
     tv = np.empty(3)
     for i in range(n):
+        ti = rows[i]  # configuration ti of T (and row ti of sweep) -> report entry i
         # ---- broad phase: world boxes of every body from its hull vertices (exact, eq.
         # 6.6), or from its box in its own frame (a superset, 8 times cheaper or more)
         for b in range(nb):
-            M = T[i, b]
+            M = T[ti, b]
             if not exact_boxes:
                 for a in range(3):
                     cw = M[a, 3]
@@ -843,7 +901,7 @@ def _kernel(
         for p in range(npair):
             s = pairs[p, 0]
             tb = pairs[p, 2]
-            sw = sweep[i * sw_row, sw_col[p]]
+            sw = sweep[ti * sw_row, sw_col[p]]
             grow = margin + sw
             ov = True
             d2 = 0.0
@@ -899,16 +957,16 @@ def _kernel(
             s = pairs[p, 0]
             t = pairs[p, 1]
             tb = pairs[p, 2]
-            sw = sweep[i * sw_row, sw_col[p]]
+            sw = sweep[ti * sw_row, sw_col[p]]
             # transform source body frame -> target frame
-            Ms = T[i, s]
+            Ms = T[ti, s]
             if tb < 0:
                 for r in range(3):
                     for k in range(3):
                         R[r, k] = Ms[r, k]
                     tv[r] = Ms[r, 3]
             else:
-                Mt = T[i, tb]
+                Mt = T[ti, tb]
                 for r in range(3):
                     for k in range(3):
                         R[r, k] = Mt[0, r] * Ms[0, k] + Mt[1, r] * Ms[1, k] + Mt[2, r] * Ms[2, k]
@@ -938,6 +996,14 @@ def _kernel(
                 if stk_lb[top] >= thr:
                     continue
                 left = nd_tab[nd, 2]
+                if left < 0:
+                    cx, cy, cz = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2]
+                    x = R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + tv[0]
+                    y = R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + tv[1]
+                    z = R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + tv[2]
+                    lb8 = _corner_lb(x, y, z, t, t_origin, t_dims, t_goff, grid, h, qt)
+                    if lb8 - nd_sph[nd, 3] - sw >= thr:
+                        continue
                 if left >= 0:
                     right = nd_tab[nd, 3]
                     lb_l = (
@@ -971,6 +1037,8 @@ def _kernel(
                         c = ub - sw
                         cp = p
                     rad = min(band, c, query[i])
+                    if lb - sw < rad:
+                        lb = max(lb, _corner_lb(x, y, z, t, t_origin, t_dims, t_goff, grid, h, qt))
                     if lb - sw < rad:
                         d = (
                             _nearest_within(

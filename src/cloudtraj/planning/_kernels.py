@@ -55,6 +55,24 @@ def anchor_sweeps(
 
 
 @numba.njit(cache=True, nogil=True)
+def peak_ratios(
+    x: NDArray[np.float64],
+    limit: NDArray[np.float64],
+    offs: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:  # pragma: no cover - compiled
+    """``out[c]`` = max over the samples of candidate c (rows offs[c]..offs[c + 1] of x
+    (M, n)) and the joints of ``|x| / limit`` (limit (n,))."""
+    n = x.shape[1]
+    for c in range(len(offs) - 1):
+        best = 0.0
+        for e in range(offs[c], offs[c + 1]):
+            for j in range(n):
+                best = max(best, abs(x[e, j]) / limit[j])
+        out[c] = best
+
+
+@numba.njit(cache=True, nogil=True)
 def grid_samples(
     coeffs: NDArray[np.float64],
     breaks: NDArray[np.float64],

@@ -121,14 +121,18 @@ class SharedEvaluation:
         chunks = [X[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
         busy = self._children[: n - 1]
         try:
-            for (_, conn), chunk in zip(busy, chunks[1:], strict=True):
+            for (_, conn), chunk in zip(busy, chunks[:-1], strict=True):
                 conn.send((id(problem), chunk))
-            parts = [problem._evaluate(chunks[0])]
+            # this process takes the last chunk, the largest (linspace rounds down): a
+            # child's share also pays for the round trip
+            mine = problem._evaluate(chunks[-1])
+            parts = []
             for _, conn in busy:
                 status, value = conn.recv()
                 if status == "error":
                     raise value
                 parts.append(value)
+            parts.append(mine)
         except (EOFError, OSError):
             # a child died: go on in this process alone
             self._close()

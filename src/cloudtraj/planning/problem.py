@@ -229,7 +229,11 @@ class PlanProblem:
         return self._evaluate(X)
 
     def _evaluate(self, X: Array) -> dict[str, Array]:
-        from cloudtraj.planning._kernels import grid_samples, velocity_acceleration_peaks
+        from cloudtraj.planning._kernels import (
+            grid_samples,
+            peak_ratios,
+            velocity_acceleration_peaks,
+        )
 
         d = self.decode(X)
         pop = len(d.w)
@@ -255,7 +259,8 @@ class PlanProblem:
         grid_samples(coeffs, breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
         G[:, 1] = over
         tau = self.robot.inverse_dynamics(q, qd, qdd)
-        G[:, 4] = np.maximum.reduceat((np.abs(tau) / lim.torque).max(axis=1), offs[:-1]) - 1.0
+        peak_ratios(tau, lim.torque, offs, over)
+        G[:, 4] = over - 1.0
         clear = np.full(pop, np.nan)
         if not self.collision:
             G[:, 5] = -1.0
@@ -309,14 +314,15 @@ class PlanProblem:
 
         def check(idx: NDArray[np.int64], sweep: Array) -> Any:
             return model.check(
-                poses[idx],
+                poses,
                 self.precise,
                 exact=False,
                 at_least=margin,
-                sweep=sweep[idx],
+                sweep=sweep,
                 validate=False,
                 exact_boxes=False,
                 sweep_per_motion=True,
+                rows=idx,
             )
 
         A = np.flatnonzero(anchor == np.arange(M))
