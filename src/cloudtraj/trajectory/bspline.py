@@ -19,7 +19,6 @@ __all__ = ["QuinticBSpline", "basis_derivatives", "clamped_knots"]
 FloatArray = NDArray[np.float64]
 
 DEGREE = 5
-_FACT = np.array([1.0, 1.0, 2.0, 6.0, 24.0, 120.0])
 
 
 def clamped_knots(times: FloatArray, p: int = DEGREE) -> FloatArray:
@@ -108,7 +107,7 @@ class QuinticBSpline(PiecewisePolynomial):
     (m+4)x(m+4) collocation system of m interpolation conditions ``q(t_k) = q_k`` and 4
     boundary conditions ``q'(t_0) = q''(t_0) = q'(t_{m-1}) = q''(t_{m-1}) = 0``, solved
     per batch member by Gaussian elimination with partial pivoting in a compiled kernel
-    (:mod:`cloudtraj.trajectory._kernels`; ten times the speed of batched
+    (:mod:`cloudtraj.trajectory._kernels`; six times the speed of batched
     :func:`numpy.linalg.solve` with :func:`basis_derivatives`). The result equals
     ``scipy.interpolate.make_interp_spline(times, q, k=5, bc_type=([(1, 0), (2, 0)],
     [(1, 0), (2, 0)]))``. For m = 2 it is the rest-to-rest quintic
