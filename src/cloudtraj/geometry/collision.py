@@ -757,8 +757,10 @@ def _corner_lb(
     """Lower bound of the distance from q to target t's points (target frame) from the 8
     grid nodes around q: max over them of (node distance - |q - node|), each a bound as
     distance is 1-Lipschitz. Tighter than the nearest node's alone (a node on the far side
-    of q from the points loses little), and -inf outside the grid. For the points of the
-    precise phase, where it saves most of the exact searches of ``_nearest_within``."""
+    of q from the points loses little), and -inf outside the grid. Tried on the leaves and
+    points of the precise phase that the nearest node does not clear, before the leaf is
+    opened or the point searched exactly (``_nearest_within``): it spares about half of
+    those searches. Kept out of line: inlined, it slowed the whole kernel."""
     fx = (qx - origin[t, 0]) / h
     fy = (qy - origin[t, 1]) / h
     fz = (qz - origin[t, 2]) / h
