@@ -784,6 +784,19 @@ def _corner_lb(
 
 
 @numba.njit(cache=True, inline="always")
+def _centre(
+    nd: int, R: NDArray[np.float64], tv: NDArray[np.float64], nd_sph: NDArray[np.float64]
+) -> tuple[float, float, float]:  # pragma: no cover - compiled
+    """Centre of tree node nd's sphere moved by (R, tv)."""
+    cx, cy, cz = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2]
+    return (
+        R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + tv[0],
+        R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + tv[1],
+        R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + tv[2],
+    )
+
+
+@numba.njit(cache=True, inline="always")
 def _node_lb(
     nd: int,
     R: NDArray[np.float64],
@@ -799,10 +812,7 @@ def _node_lb(
     qt: float,
 ) -> float:  # pragma: no cover - compiled
     """Lower bound of the distance from tree node nd's points (moved by R, tv) to target t."""
-    cx, cy, cz = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2]
-    x = R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + tv[0]
-    y = R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + tv[1]
-    z = R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + tv[2]
+    x, y, z = _centre(nd, R, tv, nd_sph)
     lb, _ = _bounds_at(x, y, z, t, origin, dims, box, goff, grid, h, qt)
     return lb - nd_sph[nd, 3]
 
@@ -999,10 +1009,7 @@ def _kernel(
                     continue
                 left = nd_tab[nd, 2]
                 if left < 0:
-                    cx, cy, cz = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2]
-                    x = R[0, 0] * cx + R[0, 1] * cy + R[0, 2] * cz + tv[0]
-                    y = R[1, 0] * cx + R[1, 1] * cy + R[1, 2] * cz + tv[1]
-                    z = R[2, 0] * cx + R[2, 1] * cy + R[2, 2] * cz + tv[2]
+                    x, y, z = _centre(nd, R, tv, nd_sph)
                     lb8 = _corner_lb(x, y, z, t, t_origin, t_dims, t_goff, grid, h, qt)
                     if lb8 - nd_sph[nd, 3] - sw >= thr:
                         continue

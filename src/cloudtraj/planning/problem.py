@@ -259,8 +259,9 @@ class PlanProblem:
         grid_samples(coeffs, breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
         G[:, 1] = over
         tau = self.robot.inverse_dynamics(q, qd, qdd)
-        peak_ratios(tau, lim.torque, offs, over)
-        G[:, 4] = over - 1.0
+        tau_peak = np.empty(pop)
+        peak_ratios(tau, lim.torque, offs, tau_peak)
+        G[:, 4] = tau_peak - 1.0
         clear = np.full(pop, np.nan)
         if not self.collision:
             G[:, 5] = -1.0

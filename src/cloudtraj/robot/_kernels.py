@@ -180,6 +180,15 @@ def _lane_cross_c(a, v, out):  # pragma: no cover - compiled
         out[2, l] = a[0, l] * v[1] - a[1, l] * v[0]
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _cross_c_lane(v, a, out):  # pragma: no cover - compiled
+    """out = v x a for a constant (3,) vector v and (3, LANES) lanes a."""
+    for l in range(LANES):
+        out[0, l] = v[1] * a[2, l] - v[2] * a[1, l]
+        out[1, l] = v[2] * a[0, l] - v[0] * a[2, l]
+        out[2, l] = v[0] * a[1, l] - v[1] * a[0, l]
+
+
 @nb.njit(cache=True, nogil=True)
 def rnea(A, B, C, t, axes, mass, com, inertia, gravity, q, qd, qdd, tau):  # pragma: no cover
     """Recursive Newton-Euler in link frames: (N, n) states -> tau (N, n), N m.
@@ -293,19 +302,12 @@ def rnea(A, B, C, t, axes, mass, com, inertia, gravity, q, qd, qdd, tau):  # pra
                             acc2 += R[i + 1, r, k, l] * mom[k, l]
                         tmp[r, l] = acc1
                         tmp2[r, l] = acc2
-                # t x tmp = -(tmp x t)
-                for l in range(L):
-                    wp[0, l] = t[i + 1, 1] * tmp[2, l] - t[i + 1, 2] * tmp[1, l]
-                    wp[1, l] = t[i + 1, 2] * tmp[0, l] - t[i + 1, 0] * tmp[2, l]
-                    wp[2, l] = t[i + 1, 0] * tmp[1, l] - t[i + 1, 1] * tmp[0, l]
+                _cross_c_lane(t[i + 1], tmp, wp)
                 for r in range(3):
                     for l in range(L):
                         f[r, l] = tmp[r, l]
                         mom[r, l] = tmp2[r, l] + wp[r, l]
-            for l in range(L):
-                tmp[0, l] = com[i, 1] * F[i, 2, l] - com[i, 2] * F[i, 1, l]
-                tmp[1, l] = com[i, 2] * F[i, 0, l] - com[i, 0] * F[i, 2, l]
-                tmp[2, l] = com[i, 0] * F[i, 1, l] - com[i, 1] * F[i, 0, l]
+            _cross_c_lane(com[i], F[i], tmp)
             for r in range(3):
                 for l in range(L):
                     mom[r, l] += Nm[i, r, l] + tmp[r, l]
