@@ -181,6 +181,37 @@ def _m1_m2_problem(cell, profile, n_via, w_bounds):
     )  # fmt: skip
 
 
+@pytest.mark.parametrize("orientation", ["slerp", "joint"])
+def test_decoded_via_points_put_the_lead_point_where_the_candidate_says(cell, orientation):
+    """Decoding, checked by FK: each reachable via-point's wrist centre is at the candidate's
+    xyz; with "slerp" the flange has the via-point's interpolated orientation, with "joint"
+    the wrist joints are on the straight joint-space line; unreachable via-points take the
+    line's joints and are flagged."""
+    from cloudtraj.planning.problem import PlanProblem
+
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
+    P = PlanProblem(
+        cell, q0, q1, profile="bspline", n_via=4, alpha=0.5, dt=0.025, lead="wrist",
+        via_box=box, w_bounds=(0.1, 2.0), orientation=orientation,
+    )  # fmt: skip
+    X = np.random.default_rng(5).uniform(P.xl, P.xu, (60, P.n_var))
+    X[:, :3] = (6.0, 0.0, 1.0)  # first via-point out of reach
+    d = P.decode(X)
+    assert not d.reach_ok[:, 0].any() and d.reach_ok[:, 1:].sum() > 60
+    line = q0 + np.arange(1, 5)[:, None] / 5 * (q1 - q0)
+    np.testing.assert_allclose(d.q_via[:, 0], np.broadcast_to(line[0], (60, 6)), atol=0)
+    F = cell.robot.link_frames(d.q_via[:, 1:])  # (60, 3, frames, 4, 4)
+    ok = d.reach_ok[:, 1:]
+    np.testing.assert_allclose(F[..., 5, :3, 3][ok], d.xyz[:, 1:][ok], atol=1e-9)
+    if orientation == "slerp":
+        R = np.broadcast_to(P.R_via[1:], (60, 3, 3, 3))
+        np.testing.assert_allclose(F[..., -1, :3, :3][ok], R[ok], atol=1e-9)
+    else:
+        wrist = np.broadcast_to(line[1:, 3:], (60, 3, 3))
+        np.testing.assert_array_equal(d.q_via[:, 1:, 3:][ok], wrist[ok])
+
+
 def test_evaluation_does_not_depend_on_the_batch(cell):
     """A candidate's constraints are the same alone or among others (regression: the sample
     grid once followed the longest candidate of the batch)."""

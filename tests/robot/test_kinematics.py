@@ -265,6 +265,59 @@ def test_compiled_nearest_ik_matches_the_numpy_path(robot, rng):
     assert okb.tolist() == [True, False] and np.isnan(qb[1]).all()
 
 
+def _chained_nearest(robot, T, q_ref):
+    """ik_nearest_path's rule written out: each target's reference is the last reachable
+    solution before it."""
+    ref = np.broadcast_to(q_ref, T.shape[:-3] + (6,))
+    qs, oks = [], []
+    for k in range(T.shape[-3]):
+        q, ok = robot.ik_nearest_batch(T[..., k, :, :], ref)
+        ref = np.where(ok[..., None], q, ref)
+        qs.append(q)
+        oks.append(ok)
+    return np.stack(qs, axis=-2), np.stack(oks, axis=-1)
+
+
+def test_path_ik_chains_the_nearest_solution(robot, rng):
+    """ik_nearest_path (one compiled call) equals ik_nearest_batch chained target by target,
+    to the bit, with unreachable targets in the path (they keep the previous reference), and
+    so does the numpy fallback of a robot without the compiled path."""
+    q = _configs(robot, rng, 4 * 300).reshape(300, 4, 6)
+    T = robot.fk(q)
+    far = np.eye(4)
+    far[:3, 3] = [6.0, 0, 1]
+    T[::7, 1] = far  # unreachable second target
+    T[::11, 0] = far  # unreachable first target
+    q0 = q[:, 0] + rng.normal(0, 0.3, (300, 6))
+    got, ok = robot.ik_nearest_path(T, q0)
+    want, want_ok = _chained_nearest(robot, T, q0)
+    assert got.shape == (300, 4, 6) and ok.shape == (300, 4)
+    assert not ok[::7, 1].any() and not ok[::11, 0].any() and ok.sum() > 900
+    np.testing.assert_array_equal(ok, want_ok)
+    np.testing.assert_array_equal(got, want)
+    # batch shapes: no batch, and a reference broadcast over the batch
+    g1, o1 = robot.ik_nearest_path(T[3], q0[3])
+    np.testing.assert_array_equal(g1, got[3])
+    np.testing.assert_array_equal(o1, ok[3])
+    g2, _ = robot.ik_nearest_path(T.reshape(3, 100, 4, 4, 4), np.zeros(6))
+    np.testing.assert_array_equal(g2.reshape(300, 4, 6), _chained_nearest(robot, T, np.zeros(6))[0])
+    # the numpy path (no compiled kernel: as for a chain without OPW parameters)
+    slow = Robot.irb6640()
+    slow.__dict__["_principal"] = None  # the cached property, as for a non-principal chain
+    g3, o3 = slow.ik_nearest_path(T[:40], q0[:40])
+    w3, wo3 = _chained_nearest(slow, T[:40], q0[:40])
+    np.testing.assert_array_equal(g3, w3)
+    np.testing.assert_array_equal(o3, wo3)
+    # and it agrees with the compiled path on reachability and poses (the joints may differ
+    # at the wrist singularity, as in the test above)
+    np.testing.assert_array_equal(o3, ok[:40])
+    np.testing.assert_allclose(robot.fk(g3[o3]), T[:40][o3], atol=1e-9)
+    g4, o4 = robot.ik_nearest_path(T[:, :0], q0)  # no target (a profile without via-points)
+    assert g4.shape == (300, 0, 6) and o4.shape == (300, 0)
+    with pytest.raises(InputError, match="P, 4, 4"):
+        robot.ik_nearest_path(T[0, 0], q0[0])
+
+
 def test_link_frames_subset_equals_the_full_set():
     robot = Robot.irb6640()
     rng = np.random.default_rng(8)

@@ -11,6 +11,15 @@ the parent handles.
 Forking is used only where it is safe and useful: on Linux, outside daemonic processes
 (Dask's workers run one plan per core already) and with more than one core allowed
 (``CLOUDTRAJ_THREADS`` or the process's CPU affinity).
+
+A process waiting for the other side (a child for the next chunk, the parent for a
+child's result) polls its pipe for up to :data:`SPIN_S` before it blocks, as OpenMP's
+runtimes do between parallel regions. A blocked process's virtual CPU halts, and a halted
+one comes back slowly and with cold caches: on the 2-core VM of the benchmarks, plans
+with the wait spun ran at a median 5,175 evaluations/s against 4,624 blocked (6 runs each,
+alternated). The gaps between two evaluations of a plan (the GA's bookkeeping, the pattern
+search's step) are a few milliseconds, so the spin bridges them and costs at most
+``SPIN_S`` of one core after the last.
 """
 
 from __future__ import annotations
@@ -18,6 +27,7 @@ from __future__ import annotations
 import multiprocessing
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -26,6 +36,15 @@ import numpy as np
 from cloudtraj.errors import InputError
 
 _PROBLEMS: dict[int, Any] = {}  # what forked children evaluate, by id
+SPIN_S = 0.02  # s, how long a waiting process polls its pipe before it blocks (see above)
+
+
+def _recv(conn: Any) -> Any:
+    """``conn.recv()``, after polling for up to :data:`SPIN_S` (see the module)."""
+    t_end = time.perf_counter() + SPIN_S
+    while not conn.poll() and time.perf_counter() < t_end:
+        pass
+    return conn.recv()
 
 
 def usable_processes(requested: int | None = None) -> int:
@@ -44,7 +63,7 @@ def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     while True:
         try:
-            msg = conn.recv()
+            msg = _recv(conn)
         except (EOFError, OSError):
             return
         if msg is None:
@@ -128,7 +147,7 @@ class SharedEvaluation:
             mine = problem._evaluate(chunks[-1])
             parts = []
             for _, conn in busy:
-                status, value = conn.recv()
+                status, value = _recv(conn)
                 if status == "error":
                     raise value
                 parts.append(value)

@@ -170,22 +170,25 @@ class PlanProblem:
 
         xyz, w = self.split(X)
         pop = len(w)
-        q_via = np.empty((pop, self.p, self.n))
-        reach = np.ones((pop, self.p), dtype=bool)
-        ref = np.broadcast_to(self.q_start, (pop, self.n))
-        for i in range(self.p):
-            T = self.cell.flange_from_lead(xyz[:, i], self.R_via[i], self.lead)
-            q, ok = self.robot.ik_nearest_batch(T, ref)
-            if self.orientation == "joint" and self.lead == "wrist":
+        # every via-point's flange pose at once, then IK along them, each solution nearest
+        # the one before (the branch is kept; the start is the first reference)
+        T = self.cell.flange_from_lead(xyz, self.R_via, self.lead)  # (pop, p, 4, 4)
+        if self.orientation == "joint" and self.lead == "wrist":
+            q_via = np.empty((pop, self.p, self.n))
+            reach = np.ones((pop, self.p), dtype=bool)
+            ref = np.broadcast_to(self.q_start, (pop, self.n))
+            for i in range(self.p):
+                q, ok = self.robot.ik_nearest_batch(T[:, i], ref)
                 # the wrist centre depends on joints 1-3 only: keep them, and let the wrist
                 # joints follow the straight joint-space line from start to goal
                 s_i = (i + 1) / (self.p + 1)
                 q = q.copy()
                 q[:, 3:] = self.q_start[3:] + s_i * (self.q_goal[3:] - self.q_start[3:])
-            q_via[:, i] = q
-            reach[:, i] = ok
-            # keep the branch: the next via-point's reference is this one (or the start)
-            ref = np.where(ok[:, None], q, ref)
+                q_via[:, i] = q
+                reach[:, i] = ok
+                ref = np.where(ok[:, None], q, ref)
+        else:
+            q_via, reach = self.robot.ik_nearest_path(T, self.q_start)
         # unreachable via-points are replaced by the straight-line joint interpolation, so the
         # candidate still has a trajectory (penalised by the reach constraint)
         for i in range(self.p):

@@ -469,3 +469,30 @@ def opw_nearest(par, offsets, signs, t, ax, sg, flange, a6, lower, upper, T, qre
             out_ok[m] = False
             for j in range(6):
                 out_q[m, j] = np.nan
+
+
+@nb.njit(cache=True, nogil=True)
+def opw_nearest_path(
+    par, offsets, signs, t, ax, sg, flange, a6, lower, upper, T, qref, out_q, out_ok
+):  # pragma: no cover - compiled
+    """:func:`opw_nearest` along a path of targets: T (N, P, 4, 4), qref (N, 6) ->
+    out_q (N, P, 6), out_ok (N, P). Target k's reference is the solution of the last
+    reachable target before it (``qref`` for the first), so that the path keeps its branch.
+    """
+    N, P = T.shape[0], T.shape[1]
+    Tk = np.empty((N, 4, 4))
+    ref = qref.copy()
+    qk = np.empty((N, 6))
+    ok = np.empty(N, dtype=np.bool_)
+    for k in range(P):
+        for m in range(N):
+            for r in range(4):
+                for c in range(4):
+                    Tk[m, r, c] = T[m, k, r, c]
+        opw_nearest(par, offsets, signs, t, ax, sg, flange, a6, lower, upper, Tk, ref, qk, ok)
+        for m in range(N):
+            out_ok[m, k] = ok[m]
+            for j in range(6):
+                out_q[m, k, j] = qk[m, j]
+                if ok[m]:
+                    ref[m, j] = qk[m, j]

@@ -12,6 +12,7 @@ Examples
 from __future__ import annotations
 
 import logging
+import math
 import os
 import warnings
 from dataclasses import dataclass, field, replace
@@ -716,10 +717,43 @@ class Robot:
         q = np.where(ok[..., None], q, np.nan)
         return q, ok
 
+    def ik_nearest_path(self, T: Any, q_ref: Any) -> tuple[Array, NDArray[np.bool_]]:
+        """IK along a path of targets, each solution nearest the one before it.
+
+        Target k's solution is the valid one nearest the solution of the last reachable
+        target before it (``q_ref`` for the first), so that the path stays on one branch:
+        the rule of :meth:`ik_nearest_batch`, chained.
+
+        Parameters
+        ----------
+        T : (..., P, 4, 4) float, m
+        q_ref : (..., n) float, rad (broadcast against the batch ...)
+
+        Returns
+        -------
+        q : (..., P, n) float, rad (NaN where unreachable)
+        ok : (..., P) bool
+        """
+        Ta = np.asarray(T, dtype=np.float64)
+        if Ta.ndim < 3 or Ta.shape[-2:] != (4, 4):
+            raise InputError(f"T must have shape (..., P, 4, 4), got {Ta.shape}")
+        fast = self._principal
+        if self.opw is None or fast is None or self.n_joints != 6:
+            ref = np.asarray(q_ref, dtype=np.float64)
+            qs, oks = [], []
+            for k in range(Ta.shape[-3]):
+                q, ok = self.ik_nearest_batch(Ta[..., k, :, :], ref)
+                ref = np.where(ok[..., None], q, ref)
+                qs.append(q)
+                oks.append(ok)
+            return np.stack(qs, axis=-2), np.stack(oks, axis=-1)
+        return self._ik_nearest_compiled(Ta, q_ref, fast, path=True)
+
     def _ik_nearest_compiled(
-        self, T: Any, q_ref: Any, fast: tuple[Array, Array, Array]
+        self, T: Any, q_ref: Any, fast: tuple[Array, Array, Array], path: bool = False
     ) -> tuple[Array, NDArray[np.bool_]]:
-        """The compiled twin of ``ik`` + nearest selection (same candidates, same rule)."""
+        """The compiled twin of ``ik`` + nearest selection (same candidates, same rule);
+        with ``path``, of :meth:`ik_nearest_path` (T then has a path axis before (4, 4))."""
         from cloudtraj.robot import _kernels
 
         assert self.opw is not None  # checked by the caller
@@ -729,20 +763,23 @@ class Robot:
         if not np.all(np.isfinite(Ta)):
             raise InputError("T contains NaN or inf")
         qr = check_q(q_ref, self.n_joints, "q_ref")
-        batch = np.broadcast_shapes(Ta.shape[:-2], qr.shape[:-1])
-        Tf = np.ascontiguousarray(np.broadcast_to(Ta, batch + (4, 4)).reshape(-1, 4, 4))
+        tail = Ta.shape[-3:-2] if path else ()
+        batch = np.broadcast_shapes(Ta.shape[: Ta.ndim - 2 - len(tail)], qr.shape[:-1])
+        Tf = np.ascontiguousarray(np.broadcast_to(Ta, batch + tail + (4, 4)))
+        Tf = Tf.reshape((math.prod(batch),) + tail + (4, 4))
         qf = np.ascontiguousarray(np.broadcast_to(qr, batch + (6,)).reshape(-1, 6))
         o = self.opw
         par = np.array([o.a1, o.a2, o.b, o.c1, o.c2, o.c3, o.c4])
         a6 = self.flange[:3, :3].T @ self.axes[-1]
-        out_q = np.empty_like(qf)
-        out_ok = np.empty(len(qf), dtype=np.bool_)
+        out_q = np.empty(Tf.shape[:-2] + (6,))
+        out_ok = np.empty(Tf.shape[:-2], dtype=np.bool_)
         lim = self.limits
-        _kernels.opw_nearest(
+        kernel = _kernels.opw_nearest_path if path else _kernels.opw_nearest
+        kernel(
             par, np.asarray(o.offsets, float), np.asarray(o.signs, float), *fast,
             self.flange, a6, lim.lower, lim.upper, Tf, qf, out_q, out_ok,
         )  # fmt: skip
-        return out_q.reshape(batch + (6,)), out_ok.reshape(batch)
+        return out_q.reshape(batch + tail + (6,)), out_ok.reshape(batch + tail)
 
     def within_bounds(self, q: Any) -> Array:
         """(..., n) -> (...,) bool: every joint inside its position bounds."""
