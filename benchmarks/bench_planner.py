@@ -75,11 +75,11 @@ def instrumented(cell: Any) -> Iterator[Recorder]:
     model = cell.collision_model
     orig_eval, orig_ga, orig_check = PlanProblem.evaluate, api.genetic_search, model.check
 
-    def evaluate(self: Any, X: Any) -> dict[str, Any]:
+    def evaluate(self: Any, X: Any, near: Any = None) -> dict[str, Any]:
         rec.problem = self
         X = np.atleast_2d(np.asarray(X, dtype=float))
         t0 = time.perf_counter()
-        r = orig_eval(self, X)
+        r = orig_eval(self, X, near)
         rec.calls.append((rec.phase, len(X), time.perf_counter() - t0))
         if rec.phase == "ga":
             rec.ga_X.append(X.copy())

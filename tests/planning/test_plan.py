@@ -226,6 +226,84 @@ def test_evaluation_does_not_depend_on_the_batch(cell):
         assert alone["F"][0] == together["F"][i]
 
 
+def test_near_clearances_are_lower_bounds(cell):
+    """The swept clearances kept for a ``near`` candidate never exceed the true ones:
+    brute force (a KD-tree per target) over every checked pair at every 4th sample."""
+    from scipy.spatial import cKDTree
+
+    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
+    x = P.seeds()[9]
+    ref = P._near_samples(x)
+    model = cell.collision_model
+    n = cell.robot.n_joints
+    clouds = cell.link_clouds
+    bodies = [clouds[k] if k <= n else cell.tool.cloud for k in cell.body_frames]
+    obstacles = [m.cloud for m in cell.machines] + [clouds[0].transform(cell.base)]
+    trees = [cKDTree(o.points) for o in obstacles]
+    ks = np.arange(0, len(ref.low), 4)
+    assert np.isfinite(ref.low[ks]).sum() > 10
+    for k in ks:
+        world = [
+            b.points @ ref.poses[k, i, :3, :3].T + ref.poses[k, i, :3, 3]
+            for i, b in enumerate(bodies)
+        ]
+        swept = np.inf
+        for p, (a, b) in enumerate(model.checked_pairs):
+            i = model.body_names.index(a)
+            if b in model.obstacle_names:
+                d = trees[model.obstacle_names.index(b)].query(world[i])[0].min()
+            else:
+                d = cKDTree(world[model.body_names.index(b)]).query(world[i])[0].min()
+            swept = min(swept, d - ref.sw[k, model.pair_motion[p]])
+        assert ref.low[k] <= swept + 1e-12, (k, ref.low[k], swept)
+        if ref.low[k] > -np.inf:  # and close to them where they are exact
+            assert swept >= model.margin
+            assert ref.low[k] >= min(swept, model.margin + P.NEAR_MARGIN) - 1e-9
+
+
+def test_near_candidate_proofs_change_no_bit(cell, monkeypatch):
+    """evaluate(X, near=x) gives the same values, to the bit, as evaluate(X), for polls
+    around x (same and other timings, clear and colliding ones, x itself in contact or
+    not), while it checks far fewer configurations with the kernel."""
+    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
+    P.cheap_first = False  # every candidate gets the collision test
+    model = cell.collision_model
+    checked = []
+    real_check = type(model).check
+
+    def counting(self, poses, *a, rows=None, **k):
+        checked.append(len(poses) if rows is None else len(rows))
+        return real_check(self, poses, *a, rows=rows, **k)
+
+    monkeypatch.setattr(type(model), "check", counting)
+    rng = np.random.default_rng(3)
+    seeds = P.seeds()
+    r0 = P.evaluate(seeds)
+    clear = seeds[r0["G"][:, 5] <= 0]
+    hit = seeds[r0["G"][:, 5] > 0]
+    assert len(clear) and len(hit)
+    span = P.xu - P.xl
+    verdicts = []
+    for x in (clear[0], hit[0]):
+        polls = [x + h * span * e for h in (0.002, -0.002, 0.05) for e in np.eye(P.n_var)]
+        X = np.clip(np.vstack([*polls, rng.uniform(P.xl, P.xu, (6, P.n_var))]), P.xl, P.xu)
+        checked.clear()
+        plain = P.evaluate(X)
+        n_plain = sum(checked)
+        checked.clear()
+        fast = P.evaluate(X, near=x)
+        n_fast = sum(checked[1:])  # the first check is near's own
+        for key in plain:
+            np.testing.assert_array_equal(fast[key], plain[key], err_msg=key)
+        verdicts.append(plain["G"][:, 5] > 0)
+        if x is clear[0]:
+            assert n_fast < 0.5 * n_plain, (n_fast, n_plain)
+    verdicts = np.concatenate(verdicts)
+    assert verdicts.any() and not verdicts.all()
+    with pytest.raises(InputError, match="near"):
+        P.evaluate(X, near=x[:-1])
+
+
 def test_search_clearance_is_a_lower_bound_of_the_exact_one(cell):
     """The coarse-to-fine, 'at least' collision pass of the search never overstates the
     clearance: per candidate it is <= the exact minimum over the same samples."""
@@ -387,9 +465,9 @@ def test_processes_give_the_same_plan(cell, monkeypatch):
     shared = []
     original = parallel.SharedEvaluation.evaluate
 
-    def spy(self, problem, X):
+    def spy(self, problem, X, near=None):
         shared.append(bool(self._children) and len(X) >= 2 * self.MIN_CHUNK)
-        return original(self, problem, X)
+        return original(self, problem, X, near)
 
     monkeypatch.setattr(parallel.SharedEvaluation, "evaluate", spy)
     runs = [

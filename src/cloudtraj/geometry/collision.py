@@ -432,6 +432,76 @@ class CollisionModel:
             _pair_steps(T, self._motions, self._nd_sph, self._root, out)
         return out if per_motion else out[:, self.pair_motion]
 
+    def motion_deltas(
+        self,
+        reference: ArrayLike,
+        poses: ArrayLike,
+        validate: bool = True,
+        per_motion: bool = False,
+        rows: ArrayLike | None = None,
+        reference_rows: ArrayLike | None = None,
+    ) -> NDArray[np.float64]:
+        """How far each checked pair's bodies are moved, relative to each other, from a
+        reference motion to others sampled on the same grid.
+
+        Parameters
+        ----------
+        reference : (K, B, 4, 4) array_like of float
+            Poses as in :meth:`check`: K configurations.
+        poses : (C * K, B, 4, 4) array_like of float
+            C motions of K configurations each, one after the other: configuration e is
+            compared with configuration ``e % K`` of the reference.
+        validate, per_motion : bool
+            As in :meth:`pair_steps`.
+        rows : (R,) int array_like, optional
+            Compare these configurations of ``poses`` (in place, as ``rows`` of
+            :meth:`check`), the i-th with reference configuration ``i % K``...
+        reference_rows : (R,) int array_like, optional
+            ... or with reference configuration ``reference_rows[i]`` (any pairing is
+            allowed: the bound is of the two configurations compared).
+
+        Returns
+        -------
+        (C * K, P) float, m (or (C * K, M) per motion)
+            The bound of :meth:`pair_steps` between configuration e and its reference
+            configuration instead of between consecutive ones: with the swept clearances
+            ``L`` of the reference, a pair is at least ``L - delta`` apart in the other
+            configuration (distance is 1-Lipschitz), which proves it clear without a check.
+        """
+        if validate:
+            A, T = self._poses(reference), self._poses(poses)
+        else:
+            A = np.ascontiguousarray(reference, dtype=np.float64)
+            T = np.ascontiguousarray(poses, dtype=np.float64)
+        if rows is None:
+            idx = np.arange(len(T), dtype=np.int64)
+        else:
+            idx = np.ascontiguousarray(np.asarray(rows), dtype=np.int64).ravel()
+            if len(idx) and not (0 <= idx.min() and idx.max() < len(T)):
+                raise InputError(f"rows must lie in 0..{len(T) - 1}", field="rows")
+        if A.shape[1:] != T.shape[1:]:
+            raise InputError(f"reference {A.shape} and poses {T.shape} differ in bodies")
+        if reference_rows is None:
+            if len(A) == 0 or len(idx) % len(A):
+                raise InputError(
+                    f"poses ({len(idx)} of shape {T.shape[1:]}) must hold whole repeats of "
+                    f"the reference's grid {A.shape}",
+                    field="poses",
+                )
+            ref = np.arange(len(idx), dtype=np.int64) % max(len(A), 1)
+        else:
+            ref = np.ascontiguousarray(np.asarray(reference_rows), dtype=np.int64).ravel()
+            if ref.shape != idx.shape or (len(ref) and not 0 <= ref.min() <= ref.max() < len(A)):
+                raise InputError(
+                    f"reference_rows must pair each compared configuration with one of "
+                    f"0..{len(A) - 1}",
+                    field="reference_rows",
+                )
+        out = np.zeros((len(idx), len(self._motions)))
+        if len(out) and len(self._motions):
+            _pair_deltas(A, ref, T, idx, self._motions, self._nd_sph, self._root, out)
+        return out if per_motion else out[:, self.pair_motion]
+
     def check(
         self,
         poses: ArrayLike,
@@ -652,6 +722,48 @@ def _first_bad_pose(T: NDArray[np.float64], tol: float) -> int:  # pragma: no co
     return -1
 
 
+@numba.njit(cache=True, inline="always")
+def _relative_pose(T, k, s, tb, R, tt):  # pragma: no cover - compiled
+    """R (3, 3), tt (3,) = the pose of body s in body tb's frame (the world's for tb < 0)
+    at configuration k of T."""
+    if tb < 0:
+        for a in range(3):
+            for b in range(3):
+                R[a, b] = T[k, s, a, b]
+            tt[a] = T[k, s, a, 3]
+    else:
+        for a in range(3):
+            for b in range(3):
+                R[a, b] = (
+                    T[k, tb, 0, a] * T[k, s, 0, b]
+                    + T[k, tb, 1, a] * T[k, s, 1, b]
+                    + T[k, tb, 2, a] * T[k, s, 2, b]
+                )
+            tt[a] = (
+                T[k, tb, 0, a] * (T[k, s, 0, 3] - T[k, tb, 0, 3])
+                + T[k, tb, 1, a] * (T[k, s, 1, 3] - T[k, tb, 1, 3])
+                + T[k, tb, 2, a] * (T[k, s, 2, 3] - T[k, tb, 2, 3])
+            )
+
+
+@numba.njit(cache=True, inline="always")
+def _displacement_bound(R1, t1, R0, t0, cx, cy, cz, r):  # pragma: no cover - compiled
+    """Upper bound of |(R1 x + t1) - (R0 x + t0)| over the points x of the sphere (c, r):
+    |(R1 - R0) c + t1 - t0| + r ||R1 - R0||_2, the norm as ||R1 - R0||_F / sqrt(2) (exact
+    for the difference of two rotations, and accurate for small turns, unlike the trace
+    form)."""
+    f2 = 0.0
+    d2 = 0.0
+    for a in range(3):
+        e0 = R1[a, 0] - R0[a, 0]
+        e1 = R1[a, 1] - R0[a, 1]
+        e2 = R1[a, 2] - R0[a, 2]
+        f2 += e0 * e0 + e1 * e1 + e2 * e2
+        e = e0 * cx + e1 * cy + e2 * cz + (t1[a] - t0[a])
+        d2 += e * e
+    return math.sqrt(d2) + r * math.sqrt(0.5 * f2) + 1e-9
+
+
 @numba.njit(cache=True, nogil=True)
 def _pair_steps(T, keys, nd_sph, root, out):  # pragma: no cover - compiled
     n = T.shape[0]
@@ -662,42 +774,38 @@ def _pair_steps(T, keys, nd_sph, root, out):  # pragma: no cover - compiled
         cur = k & 1
         for p in range(nk):
             s = keys[p, 0]
-            tb = keys[p, 1]
-            if tb < 0:
-                for a in range(3):
-                    for b in range(3):
-                        R[cur, p, a, b] = T[k, s, a, b]
-                    tt[cur, p, a] = T[k, s, a, 3]
-            else:
-                for a in range(3):
-                    for b in range(3):
-                        R[cur, p, a, b] = (
-                            T[k, tb, 0, a] * T[k, s, 0, b]
-                            + T[k, tb, 1, a] * T[k, s, 1, b]
-                            + T[k, tb, 2, a] * T[k, s, 2, b]
-                        )
-                    tt[cur, p, a] = (
-                        T[k, tb, 0, a] * (T[k, s, 0, 3] - T[k, tb, 0, 3])
-                        + T[k, tb, 1, a] * (T[k, s, 1, 3] - T[k, tb, 1, 3])
-                        + T[k, tb, 2, a] * (T[k, s, 2, 3] - T[k, tb, 2, 3])
-                    )
+            _relative_pose(T, k, s, keys[p, 1], R[cur, p], tt[cur, p])
             if k == 0:
                 continue
             prev = 1 - cur
             nd = root[s]
-            cx, cy, cz, r = nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2], nd_sph[nd, 3]
-            # ||R1 - R0||_2 = ||R1 - R0||_F / sqrt(2) for rotations (accurate for small
-            # turns, unlike the trace form)
-            f2 = 0.0
-            d2 = 0.0
-            for a in range(3):
-                e0 = R[cur, p, a, 0] - R[prev, p, a, 0]
-                e1 = R[cur, p, a, 1] - R[prev, p, a, 1]
-                e2 = R[cur, p, a, 2] - R[prev, p, a, 2]
-                f2 += e0 * e0 + e1 * e1 + e2 * e2
-                e = e0 * cx + e1 * cy + e2 * cz + (tt[cur, p, a] - tt[prev, p, a])
-                d2 += e * e
-            out[k - 1, p] = math.sqrt(d2) + r * math.sqrt(0.5 * f2) + 1e-9
+            out[k - 1, p] = _displacement_bound(
+                R[cur, p], tt[cur, p], R[prev, p], tt[prev, p],
+                nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2], nd_sph[nd, 3],
+            )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_deltas(Ta, ra, Tb, rows, keys, nd_sph, root, out):  # pragma: no cover - compiled
+    K = Ta.shape[0]
+    nk = keys.shape[0]
+    Ra = np.empty((K, nk, 3, 3))  # the reference's relative poses, once
+    ta = np.empty((K, nk, 3))
+    for k in range(K):
+        for p in range(nk):
+            _relative_pose(Ta, k, keys[p, 0], keys[p, 1], Ra[k, p], ta[k, p])
+    R = np.empty((3, 3))
+    tt = np.empty(3)
+    for e in range(len(rows)):
+        k = ra[e]
+        for p in range(nk):
+            s = keys[p, 0]
+            _relative_pose(Tb, rows[e], s, keys[p, 1], R, tt)
+            nd = root[s]
+            out[e, p] = _displacement_bound(
+                R, tt, Ra[k, p], ta[k, p],
+                nd_sph[nd, 0], nd_sph[nd, 1], nd_sph[nd, 2], nd_sph[nd, 3],
+            )  # fmt: skip
 
 
 @numba.njit(cache=True, inline="always")

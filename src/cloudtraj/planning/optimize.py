@@ -150,7 +150,7 @@ def pattern_search(
         if np.any(move):
             polls.append(x + reach * move)
         cand = np.clip(np.concatenate(polls), problem.xl, problem.xu)
-        rc = problem.evaluate(cand)
+        rc = problem.evaluate(cand, near=x)  # most polls keep x's timing: see PlanProblem
         k = better(rc["F"], rc["G"])
         cv_new, cv_old = _violation(rc["G"][k]), _violation(gx)
         if cv_new < cv_old or (cv_new == cv_old and rc["F"][k] < fx):

@@ -68,9 +68,9 @@ def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
             return
         if msg is None:
             return
-        key, X = msg
+        key, X, near = msg
         try:
-            conn.send(("ok", _PROBLEMS[key]._evaluate(X)))
+            conn.send(("ok", _PROBLEMS[key]._evaluate(X, near)))
         except Exception as exc:  # handed to the parent, which raises it
             conn.send(("error", exc))
 
@@ -131,20 +131,22 @@ class SharedEvaluation:
                 proc.join()
         self._children = []
 
-    def evaluate(self, problem: Any, X: np.ndarray) -> dict[str, np.ndarray]:
-        """``problem._evaluate(X)``, in chunks over the processes."""
+    def evaluate(
+        self, problem: Any, X: np.ndarray, near: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """``problem._evaluate(X, near)``, in chunks over the processes."""
         n = min(len(self._children) + 1, len(X) // self.MIN_CHUNK)
         if n <= 1:
-            return problem._evaluate(X)
+            return problem._evaluate(X, near)
         cuts = np.linspace(0, len(X), n + 1).astype(np.int64)
         chunks = [X[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
         busy = self._children[: n - 1]
         try:
             for (_, conn), chunk in zip(busy, chunks[:-1], strict=True):
-                conn.send((id(problem), chunk))
+                conn.send((id(problem), chunk, near))
             # this process takes the last chunk, the largest (linspace rounds down): a
             # child's share also pays for the round trip
-            mine = problem._evaluate(chunks[-1])
+            mine = problem._evaluate(chunks[-1], near)
             parts = []
             for _, conn in busy:
                 status, value = _recv(conn)
@@ -155,5 +157,5 @@ class SharedEvaluation:
         except (EOFError, OSError):
             # a child died: go on in this process alone
             self._close()
-            return problem._evaluate(X)
+            return problem._evaluate(X, near)
         return {k: np.concatenate([r[k] for r in parts]) for k in parts[0]}

@@ -84,11 +84,26 @@ class Decoded:
     traj: PiecewisePolynomial
 
 
+@dataclass
+class _Near:
+    """A ``near`` candidate for :meth:`PlanProblem._collision`: its key (bytes), body poses
+    (K, B, 4, 4), sweeps sw (K, m) and lower bounds of its swept clearances low (K,) (-inf
+    at samples in contact)."""
+
+    key: bytes
+    poses: Array
+    sw: Array
+    low: Array
+
+
 class PlanProblem:
     COARSE = 4
+    NEAR_MARGIN = 0.02
     """Decode and evaluate candidate trajectories for one transfer.
 
-    ``COARSE``: the stride of the coarse collision pass (see :meth:`evaluate`).
+    ``COARSE``: the stride of the coarse collision pass; ``NEAR_MARGIN`` (m): how far
+    beyond the margin the clearances of a ``near`` candidate are computed exactly (see
+    :meth:`_collision`).
 
     Parameters
     ----------
@@ -156,6 +171,7 @@ class PlanProblem:
         self.evaluations = 0
         self.extra_seeds = np.zeros((0, self.n_var))
         self._shared: Any = None
+        self._near: _Near | None = None  # the last near candidate's samples and clearances
 
     # ------------------------------------------------------------------ decoding
     def split(self, X: Array) -> tuple[Array, Array]:
@@ -218,25 +234,50 @@ class PlanProblem:
         """Eq. 6.2: α N Σ w_i + (1 − α) Σ_j ∫ q⃛_j² dt."""
         return self.alpha * self.n * time + (1.0 - self.alpha) * jerk
 
-    def evaluate(self, X: Array) -> dict[str, Array]:
+    def evaluate(self, X: Array, near: Array | None = None) -> dict[str, Array]:
         """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var).
 
         Candidates are independent: each has its own sample grid, so a candidate's values do
         not depend on the rest of the batch (and a population may be shared by several
         processes, :class:`~cloudtraj.planning.parallel.SharedEvaluation`).
+
+        ``near`` (n_var,), optional: a candidate close to those of X (the incumbent of a
+        local search). The candidates with its intervals, hence its sample times, reuse its
+        clearances to prove most of their samples clear without a check (see
+        :meth:`_collision`); the values are the same, to the bit, as without it.
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
+        if near is not None:
+            near = np.asarray(near, dtype=float)
+            if near.shape != (self.n_var,) or not np.all(np.isfinite(near)):
+                raise InputError(f"near must be a finite ({self.n_var},) candidate", field="near")
         self.evaluations += len(X)
         if self._shared is not None:  # see cloudtraj.planning.parallel
-            return self._shared.evaluate(self, X)
-        return self._evaluate(X)
+            return self._shared.evaluate(self, X, near)
+        return self._evaluate(X, near)
 
-    def _evaluate(self, X: Array) -> dict[str, Array]:
-        from cloudtraj.planning._kernels import (
-            grid_samples,
-            peak_ratios,
-            velocity_acceleration_peaks,
-        )
+    def _samples(
+        self, traj: Any
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], Array, Array, Array, Array]:
+        """Each candidate of ``traj`` sampled on its own grid of step <= dt (K_i samples, so
+        that its constraints do not depend on the other candidates of the batch), the
+        candidates' samples stored one after the other: K (pop,), offs (pop + 1,), q, qd,
+        qdd (sum K, n) and the position-bound excess (pop,)."""
+        from cloudtraj.planning._kernels import grid_samples
+
+        pop = traj.batch_shape[0]
+        coeffs, breaks = np.ascontiguousarray(traj.coeffs), np.ascontiguousarray(traj.breaks)
+        K = np.ceil(traj.duration / self.dt).astype(np.int64) + 1
+        offs = np.zeros(pop + 1, dtype=np.int64)
+        np.cumsum(K, out=offs[1:])
+        q, qd, qdd = (np.empty((int(offs[-1]), self.n)) for _ in range(3))
+        over = np.empty(pop)
+        lim = self.robot.limits
+        grid_samples(coeffs, breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
+        return K, offs, q, qd, qdd, over
+
+    def _evaluate(self, X: Array, near: Array | None = None) -> dict[str, Array]:
+        from cloudtraj.planning._kernels import peak_ratios, velocity_acceleration_peaks
 
         d = self.decode(X)
         pop = len(d.w)
@@ -251,15 +292,7 @@ class PlanProblem:
         velocity_acceleration_peaks(coeffs, breaks, vmax, amax)  # exact, as traj.peaks()
         G[:, 2] = np.max(vmax / lim.velocity, axis=-1) - 1.0
         G[:, 3] = np.max(amax / lim.acceleration, axis=-1) - 1.0
-        # Each candidate is sampled on its own grid of step <= dt (K_i samples, so that its
-        # constraints do not depend on the other candidates of the batch), the candidates'
-        # samples stored one after the other.
-        K = np.ceil(d.traj.duration / self.dt).astype(np.int64) + 1
-        offs = np.zeros(pop + 1, dtype=np.int64)
-        np.cumsum(K, out=offs[1:])
-        q, qd, qdd = (np.empty((int(offs[-1]), self.n)) for _ in range(3))
-        over = np.empty(pop)
-        grid_samples(coeffs, breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
+        K, offs, q, qd, qdd, over = self._samples(traj)
         G[:, 1] = over
         tau = self.robot.inverse_dynamics(q, qd, qdd)
         tau_peak = np.empty(pop)
@@ -278,10 +311,58 @@ class PlanProblem:
         G[:, 5] = 1.0
         if todo.any():
             q_c = q if todo.all() else q[np.repeat(todo, K)]
-            clear[todo], G[todo, 5] = self._collision(q_c, K[todo])
+            # (point distances only: the boxes of eq. 6.6 alone decide by another rule)
+            ref = None if near is None or not self.precise else self._near_samples(near)
+            clear[todo], G[todo, 5] = self._collision(q_c, K[todo], ref)
         return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": clear}
 
-    def _collision(self, q: Array, K: NDArray[np.int64]) -> tuple[Array, Array]:
+    def _sweeps(
+        self, q: Array, K: NDArray[np.int64]
+    ) -> tuple[Array, NDArray[np.int64], Array, NDArray[np.int64], Array]:
+        """Body poses (M, B, 4, 4), candidate offsets (C + 1,), per-sample sweeps sw (M, m),
+        anchors (M,) and anchor sweeps swa (M, m) of samples q (M = sum K, n), per relative
+        motion m (see :meth:`_collision`)."""
+        from cloudtraj.planning._kernels import anchor_sweeps
+
+        cell = self.cell
+        model = cell.collision_model
+        poses = self.robot.link_frames(q, cell.base, which=cell.body_frames)
+        M = len(poses)
+        offs = np.zeros(len(K) + 1, dtype=np.int64)
+        np.cumsum(K, out=offs[1:])
+        steps = model.pair_steps(poses, validate=False, per_motion=True)
+        m = steps.shape[1]
+        sw = np.empty((M, m))
+        anchor = np.empty(M, dtype=np.int64)
+        swa = np.empty((M, m))
+        anchor_sweeps(steps, offs, self.COARSE, sw, anchor, swa)
+        return poses, offs, sw, anchor, swa
+
+    def _near_samples(self, x: Array) -> _Near:
+        """The samples of candidate x and lower bounds of their swept clearances, kept for
+        the next calls with the same ``near``."""
+        key = x.tobytes()
+        if self._near is not None and self._near.key == key:
+            return self._near
+        d = self.decode(x[None])
+        K, _, q, _, _, _ = self._samples(d.traj)
+        poses, _, sw, _, _ = self._sweeps(q, K)
+        model = self.cell.collision_model
+        # below the exact band (margin + tolerance) a clearance under `top` is exact, and
+        # one at or above it means at least `top` (CollisionModel's guarantees)
+        top = min(model.margin + self.NEAR_MARGIN, model.exact_band)
+        rep = model.check(
+            poses, self.precise, exact=False, at_least=top, sweep=sw, validate=False,
+            exact_boxes=False, sweep_per_motion=True,
+        )  # fmt: skip
+        # nothing is proven at a sample in contact (its clearance is only an upper bound)
+        low = np.where(rep.collision, -np.inf, np.minimum(rep.clearance_m, top))
+        self._near = _Near(key, poses, sw, low)
+        return self._near
+
+    def _collision(
+        self, q: Array, K: NDArray[np.int64], near: _Near | None = None
+    ) -> tuple[Array, Array]:
         """Swept clearance and violation (each (C,)) of C candidates whose samples q
         (sum K, n) are stored one candidate after the other.
 
@@ -295,26 +376,37 @@ class PlanProblem:
         Only "at least the margin" is asked of the kernel, so a clear sample costs only the
         proof of it, and a colliding one stops at the first contact.
 
+        With a ``near`` candidate (its samples, sweeps ``sw'`` and lower bounds ``L`` of its
+        swept clearances), each sample first tries a proof without a check against the
+        near sample j at the same fraction of the motion: it is clear if
+        ``L_j >= margin + max_p (delta_p + sw_p - sw'_p)``, with ``delta_p`` the pair's
+        relative displacement between the two configurations (``motion_deltas``), as
+        distance is 1-Lipschitz (any pairing of samples is sound; this one keeps delta
+        small). Only the samples so left open go through the anchors and the fine checks. A
+        proven sample is clear in the kernel's exact verdict too, so the result is the same
+        to the bit; in a local search most samples are proven so.
+
         Returns the minimum over the samples of the swept clearance, capped at the margin
         (a clear candidate gets exactly the margin; a colliding one an upper bound of its
         deepest swept contact found), and the violation
         ``fraction of samples in contact + (margin - that) / 0.05`` (>= 1e-3 in contact).
         """
-        from cloudtraj.planning._kernels import anchor_sweeps
-
-        cell = self.cell
-        model = cell.collision_model
+        model = self.cell.collision_model
         margin = model.margin
-        poses = self.robot.link_frames(q, cell.base, which=cell.body_frames)
+        poses, offs, sw, anchor, swa = self._sweeps(q, K)
         M = len(poses)
-        offs = np.zeros(len(K) + 1, dtype=np.int64)
-        np.cumsum(K, out=offs[1:])
-        steps = model.pair_steps(poses, validate=False, per_motion=True)
-        P = steps.shape[1]
-        sw = np.empty((M, P))
-        anchor = np.empty(M, dtype=np.int64)
-        swa = np.empty((M, P))
-        anchor_sweeps(steps, offs, self.COARSE, sw, anchor, swa)
+        open_ = np.ones(M, dtype=bool)  # samples not proven clear yet
+        if near is not None:
+            # sample k of K_i -> the near sample nearest k / (K_i - 1) of its motion
+            k = np.arange(M) - np.repeat(offs[:-1], K)
+            frac = k / np.maximum(np.repeat(K, K) - 1, 1)
+            j = np.rint(frac * (len(near.low) - 1)).astype(np.int64)
+            delta = model.motion_deltas(
+                near.poses, poses, validate=False, per_motion=True, reference_rows=j,
+                rows=np.arange(M),
+            )  # fmt: skip
+            need = margin + np.max(delta + sw - near.sw[j], axis=1)
+            open_ = near.low[j] < need
 
         def check(idx: NDArray[np.int64], sweep: Array) -> Any:
             return model.check(
@@ -330,9 +422,13 @@ class PlanProblem:
             )
 
         A = np.flatnonzero(anchor == np.arange(M))
+        if not open_.all():  # only the anchors of samples left open
+            wanted = np.zeros(M, dtype=bool)
+            wanted[anchor[open_]] = True
+            A = A[wanted[A]]
         redo = np.zeros(M, dtype=bool)
         redo[A[check(A, swa).collision]] = True
-        fine = np.flatnonzero(redo[anchor])
+        fine = np.flatnonzero(redo[anchor] & open_)
         eff = np.full(M, margin)
         hit = np.zeros(M)
         if len(fine):
