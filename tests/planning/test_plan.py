@@ -483,6 +483,24 @@ def test_processes_give_the_same_plan(cell, monkeypatch):
     assert parallel.usable_processes(2) == 1
 
 
+@pytest.mark.parametrize("processes", [2, 3])
+def test_shared_evaluation_deals_out_the_same_bits(cell, processes):
+    """Shares dealt out over processes (every n-th candidate, odd sizes, a near candidate
+    passed along) come back in order, to the same bits as one process."""
+    from cloudtraj.planning.parallel import SharedEvaluation
+
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
+    X = np.random.default_rng(8).uniform(P.xl, P.xu, (37, P.n_var))
+    near = X[5]
+    alone = P._evaluate(X, near)
+    with SharedEvaluation([P], processes) as shared:
+        assert len(shared._children) == processes - 1
+        together = P.evaluate(X, near=near)
+    assert set(together) == set(alone)
+    for key in alone:
+        np.testing.assert_array_equal(together[key], alone[key], err_msg=key)
+
+
 def test_shared_evaluation_survives_a_killed_child(cell):
     """A forked child that dies (killed, out of memory) is not waited for: the population
     is evaluated in the parent, to the same bits."""

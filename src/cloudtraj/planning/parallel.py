@@ -1,7 +1,7 @@
 """A population's evaluation shared by several processes of one machine (``plan()``).
 
-Candidates are independent (each is sampled on its own grid), so a population can be cut
-into contiguous chunks, evaluated apart and put back together, to the same bits as one
+Candidates are independent (each is sampled on its own grid), so a population can be
+dealt out in shares, evaluated apart and put back together, to the same bits as one
 call. Threads do not pay here (the GIL and the numpy glue between the compiled kernels
 serialise them: measured no faster on 2 cores); processes do. The children are *forked*
 once the problems and the cell's collision model exist, so they share them copy-on-write
@@ -138,24 +138,27 @@ class SharedEvaluation:
         n = min(len(self._children) + 1, len(X) // self.MIN_CHUNK)
         if n <= 1:
             return problem._evaluate(X, near)
-        cuts = np.linspace(0, len(X), n + 1).astype(np.int64)
-        chunks = [X[a:b] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+        # Every n-th candidate to a process, not contiguous runs: a population is often
+        # ordered (a pattern search's polls end with its longer pattern moves), and strided
+        # shares cost alike. This process takes share 0, the largest: a child's share also
+        # pays for the round trip.
         busy = self._children[: n - 1]
         try:
-            for (_, conn), chunk in zip(busy, chunks[:-1], strict=True):
-                conn.send((id(problem), chunk, near))
-            # this process takes the last chunk, the largest (linspace rounds down): a
-            # child's share also pays for the round trip
-            mine = problem._evaluate(chunks[-1], near)
-            parts = []
+            for i, (_, conn) in enumerate(busy, start=1):
+                conn.send((id(problem), X[i::n], near))
+            parts = [problem._evaluate(X[0::n], near)]
             for _, conn in busy:
                 status, value = _recv(conn)
                 if status == "error":
                     raise value
                 parts.append(value)
-            parts.append(mine)
         except (EOFError, OSError):
             # a child died: go on in this process alone
             self._close()
             return problem._evaluate(X, near)
-        return {k: np.concatenate([r[k] for r in parts]) for k in parts[0]}
+        out = {}
+        for k, first in parts[0].items():
+            out[k] = np.empty((len(X),) + first.shape[1:], dtype=first.dtype)
+            for i, part in enumerate(parts):
+                out[k][i::n] = part[k]
+        return out
