@@ -545,8 +545,9 @@ class CollisionModel:
             ``sweep`` is (N, M), one column per relative motion, as
             ``pair_steps(..., per_motion=True)``.
         validate : bool
-            With False, ``poses`` are taken as rigid transforms without the test (for
-            poses straight from ``Robot.link_frames``; the caller vouches for them).
+            With False, ``poses`` are taken as rigid transforms and ``sweep`` as finite
+            and >= 0 without the tests (for poses straight from ``Robot.link_frames`` and
+            sweeps from :meth:`pair_steps`; the caller vouches for them).
         exact_boxes : bool
             With False (``precise=True`` only), the broad phase bounds each body by the
             world box of its box in its own frame instead of its exact world box: a
@@ -592,7 +593,7 @@ class CollisionModel:
                     f"sweep must have shape (N, {what}) = ({n_all}, {ncol}), got {sw.shape}",
                     field="sweep",
                 )
-            if not np.all(sw >= 0) or not np.all(np.isfinite(sw)):
+            if validate and not (np.all(sw >= 0) and np.all(np.isfinite(sw))):
                 raise InputError("sweep must be finite and >= 0 (m)", field="sweep")
             sw_row = 1
         coll = np.zeros(n, dtype=np.bool_)

@@ -97,8 +97,6 @@ class _Near:
 
 
 class PlanProblem:
-    COARSE = 4
-    NEAR_MARGIN = 0.02
     """Decode and evaluate candidate trajectories for one transfer.
 
     ``COARSE``: the stride of the coarse collision pass; ``NEAR_MARGIN`` (m): how far
@@ -116,7 +114,16 @@ class PlanProblem:
     lead : "wrist" | "flange" | "tcp"
     via_box : (2, 3) float, m — bounds of the via-points in the robot base frame
     w_bounds : (2,) float, s — bounds of each interval
+    precise : bool — the precise (point-distance) phase; False: the eq. 6.6 boxes alone
+    collision : bool — impose the collision constraint at all
+    cheap_first : bool — a candidate out of reach or beyond the velocity or acceleration
+        limits skips the collision test (see :meth:`evaluate`)
+    orientation : "slerp" | "joint" — the flange orientation at the via-points, as in
+        :class:`~cloudtraj.planning.api.PlanOptions`
     """
+
+    COARSE = 4
+    NEAR_MARGIN = 0.02
 
     def __init__(
         self,
