@@ -495,10 +495,38 @@ def test_shared_evaluation_deals_out_the_same_bits(cell, processes):
     alone = P._evaluate(X, near)
     with SharedEvaluation([P], processes) as shared:
         assert len(shared._children) == processes - 1
-        together = P.evaluate(X, near=near)
-    assert set(together) == set(alone)
-    for key in alone:
-        np.testing.assert_array_equal(together[key], alone[key], err_msg=key)
+        together = [P.evaluate(X, near=near)]
+        shared._share[:] = [0.6, 0.3, 0.1][:processes]  # other shares: the same bits
+        assert np.bincount(shared._deal(37, processes))[1] < 37 // processes
+        together.append(P.evaluate(X, near=near))
+    for r in together:
+        assert set(r) == set(alone)
+        for key in alone:
+            np.testing.assert_array_equal(r[key], alone[key], err_msg=key)
+
+
+def test_shared_evaluation_learns_the_shares_and_deals_evenly():
+    """Shares move towards equal finishing times (a running average, each within [1/2, 2]
+    of an equal one) and are dealt out along the population, each process's candidates
+    evenly spread."""
+    from cloudtraj.planning.parallel import SharedEvaluation
+
+    shared = SharedEvaluation([], 2)
+    owner = shared._deal(40, 2)
+    assert owner.tolist() == [0, 1] * 20
+    for _ in range(40):  # the child takes 1.5 times as long per candidate
+        count = np.bincount(owner, minlength=2)
+        shared._learn(owner, count * np.array([1.0, 1.5]))
+        owner = shared._deal(40, 2)
+    # equal finishing times: 24 x 1 = 16 x 1.5
+    assert np.bincount(owner).tolist() == [24, 16]
+    gaps = np.diff(np.flatnonzero(owner == 1))
+    assert gaps.min() >= 2 and gaps.max() <= 3  # spread out, not in a run
+    for _ in range(40):  # much slower: the share stops at half an equal one
+        shared._learn(owner, np.bincount(owner, minlength=2) * np.array([1.0, 10.0]))
+        owner = shared._deal(40, 2)
+    assert shared._share[1] == pytest.approx(0.25, abs=1e-3)
+    assert np.bincount(shared._deal(40, 2)).tolist() == [30, 10]
 
 
 def test_shared_evaluation_survives_a_killed_child(cell):

@@ -70,14 +70,17 @@ def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
             return
         key, X, near = msg
         try:
-            conn.send(("ok", _PROBLEMS[key]._evaluate(X, near)))
+            t0 = time.perf_counter()
+            out = _PROBLEMS[key]._evaluate(X, near)
+            conn.send(("ok", out, time.perf_counter() - t0))
         except Exception as exc:  # handed to the parent, which raises it
-            conn.send(("error", exc))
+            conn.send(("error", exc, 0.0))
 
 
 class SharedEvaluation:
     """While entered, ``problem.evaluate`` of each given problem splits populations of at
-    least ``2 * MIN_CHUNK`` candidates over this process and ``processes - 1`` forked ones.
+    least ``2 * MIN_CHUNK`` candidates over this process and ``processes - 1`` forked ones,
+    in shares that learn to finish together (:meth:`_learn`).
 
     Each child has a pipe of its own (no lock is shared, so a child that dies, killed or
     out of memory, cannot block the others): the parent sees it die as the end of its
@@ -95,6 +98,8 @@ class SharedEvaluation:
         self.problems = list(problems)
         self.processes = max(1, int(processes))
         self._children: list[tuple[Any, Any]] = []  # (process, its pipe's end here)
+        # each process's share of a population (running average; see _deal and _learn)
+        self._share = np.full(self.processes, 1.0 / self.processes)
 
     def __enter__(self) -> SharedEvaluation:
         if self.processes > 1:
@@ -138,27 +143,62 @@ class SharedEvaluation:
         n = min(len(self._children) + 1, len(X) // self.MIN_CHUNK)
         if n <= 1:
             return problem._evaluate(X, near)
-        # Every n-th candidate to a process, not contiguous runs: a population is often
-        # ordered (a pattern search's polls end with its longer pattern moves), and strided
-        # shares cost alike. This process takes share 0, the largest: a child's share also
-        # pays for the round trip.
+        owner = self._deal(len(X), n)
         busy = self._children[: n - 1]
         try:
             for i, (_, conn) in enumerate(busy, start=1):
-                conn.send((id(problem), X[i::n], near))
-            parts = [problem._evaluate(X[0::n], near)]
+                conn.send((id(problem), X[owner == i], near))
+            t0 = time.perf_counter()
+            parts = [problem._evaluate(X[owner == 0], near)]
+            seconds = [time.perf_counter() - t0]
             for _, conn in busy:
-                status, value = _recv(conn)
+                status, value, s = _recv(conn)
                 if status == "error":
                     raise value
                 parts.append(value)
+                seconds.append(s)
         except (EOFError, OSError):
             # a child died: go on in this process alone
             self._close()
             return problem._evaluate(X, near)
+        self._learn(owner, np.array(seconds))
         out = {}
         for k, first in parts[0].items():
             out[k] = np.empty((len(X),) + first.shape[1:], dtype=first.dtype)
             for i, part in enumerate(parts):
-                out[k][i::n] = part[k]
+                out[k][owner == i] = part[k]
         return out
+
+    def _deal(self, m: int, n: int) -> np.ndarray:
+        """Which of n processes (0: this one) evaluates each of m candidates: shares as
+        learnt from the calls before (:meth:`_learn`), dealt out evenly along the
+        population, not in runs (a population is often ordered: a pattern search's polls
+        end with its longer pattern moves)."""
+        share = m * self._share[:n] / self._share[:n].sum()
+        count = np.maximum(np.floor(share).astype(np.int64), 1)
+        while count.sum() > m:  # (only with more processes than candidates to spare)
+            count[np.argmax(count)] -= 1
+        rest = m - int(count.sum())
+        count[np.argsort(count - share, kind="stable")[:rest]] += 1  # largest remainders
+        # process i's k-th candidate belongs at (k + 1/2) / count_i along the population
+        when = np.concatenate([(np.arange(c) + 0.5) / c for c in count])
+        return np.repeat(np.arange(n), count)[np.argsort(when, kind="stable")]
+
+    def _learn(self, owner: np.ndarray, seconds: np.ndarray) -> None:
+        """Move the shares towards equal finishing times: each process's count changes by
+        its lag behind the mean time over the mean time per candidate (a running average
+        of that, each share kept within [1/2, 2] of an equal one). On a shared machine
+        one core is often slower than the other for a while; equal shares then wait for
+        it (measured 12 % of a GA's time in one run)."""
+        n = len(seconds)
+        count = np.bincount(owner, minlength=n)[:n].astype(float)
+        m = count.sum()
+        if not np.all(seconds > 0) or m == 0:
+            return
+        per = seconds.sum() / m
+        want = (count + (seconds.mean() - seconds) / per) / m
+        share = 0.7 * self._share[:n] / self._share[:n].sum() + 0.3 * want
+        for _ in range(8):  # into the bounds, summing to 1
+            share = np.clip(share, 0.5 / n, 2.0 / n)
+            share /= share.sum()
+        self._share[:n] = share
