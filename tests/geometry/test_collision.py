@@ -289,54 +289,50 @@ def test_pair_steps_bound_the_motion_of_every_point() -> None:
 def test_motion_deltas_bound_the_displacement_from_the_reference() -> None:
     """motion_deltas >= the largest displacement of any point of a pair's source body,
     relative to its target, between a configuration and the reference configuration it is
-    compared with (brute force over the points; configuration e against e % K), equal to
-    pair_steps between the two, and the translation itself for a pure translation."""
+    paired with (brute force over the points), equal to pair_steps between the two, and the
+    translation itself for a pure translation."""
     rng, obstacles, bodies, self_pairs, obstacle_pairs, margin = _scene(4)
     model = CollisionModel(obstacles, bodies, self_pairs, obstacle_pairs, margin=margin)
-    K, C, nb = 12, 3, len(bodies)
+    K, N, nb = 12, 36, len(bodies)
     ref = np.array([[_pose(rng, -0.5, 0.5) for _ in bodies] for _ in range(K)])
-    poses = np.empty((C * K, nb, 4, 4))
-    for e in range(C * K):
+    pair_of = rng.integers(0, K, N)  # the reference configuration of each
+    poses = np.empty((N, nb, 4, 4))
+    for e in range(N):
         for b in range(nb):
             turn = np.eye(4)
             turn[:3, :3] = Rotation.from_rotvec(rng.normal(0, 0.05, 3)).as_matrix()
             turn[:3, 3] = rng.normal(0, 0.02, 3)
-            poses[e, b] = ref[e % K, b] @ turn
-    D = model.motion_deltas(ref, poses)
-    assert D.shape == (C * K, len(model.checked_pairs))
-    per_motion = model.motion_deltas(ref, poses, per_motion=True)
+            poses[e, b] = ref[pair_of[e], b] @ turn
+    D = model.motion_deltas(ref, poses, pair_of)
+    assert D.shape == (N, len(model.checked_pairs))
+    per_motion = model.motion_deltas(ref, poses, pair_of, per_motion=True)
     np.testing.assert_array_equal(per_motion[:, model.pair_motion], D)
-    for e in range(C * K):
-        pair = np.stack([ref[e % K], poses[e]])
-        np.testing.assert_array_equal(D[e], model.pair_steps(pair)[0])
+    for e in range(N):
+        k = pair_of[e]
+        np.testing.assert_array_equal(D[e], model.pair_steps(np.stack([ref[k], poses[e]]))[0])
         for p, (a, j) in enumerate(model._pairs[:, [0, 2]]):
             src, tgt = int(a), int(j)
-            M0, M1 = ref[e % K, src], poses[e, src]
+            M0, M1 = ref[k, src], poses[e, src]
             if tgt >= 0:
-                M0 = np.linalg.inv(ref[e % K, tgt]) @ M0
+                M0 = np.linalg.inv(ref[k, tgt]) @ M0
                 M1 = np.linalg.inv(poses[e, tgt]) @ M1
             X = bodies[src][1].points
             true = np.linalg.norm(X @ (M1[:3, :3] - M0[:3, :3]).T + M1[:3, 3] - M0[:3, 3], axis=1)
             assert true.max() <= D[e, p] + 1e-12
-    shifted = np.tile(ref, (2, 1, 1, 1))
+    # rows compare chosen configurations in place
+    rows = np.array([30, 7, 8, 31, 2, 3])
+    np.testing.assert_array_equal(
+        model.motion_deltas(ref, poses, pair_of[rows], rows=rows), D[rows]
+    )
+    shifted = ref.copy()
     shifted[:, :, 1, 3] += 0.03
-    D = model.motion_deltas(ref, shifted)
+    D = model.motion_deltas(ref, shifted, np.arange(K))
     world = model._pairs[:, 2] < 0
     np.testing.assert_allclose(D[:, world], 0.03, atol=1e-8)
     np.testing.assert_allclose(D[:, ~world], 0.0, atol=1e-8)
-    # rows compare chosen configurations in place
-    rows = np.array([30, 7, 8, 31, 2, 3, 4, 5, 6, 1, 0, 33])
-    np.testing.assert_array_equal(
-        model.motion_deltas(ref, poses, rows=rows), model.motion_deltas(ref, poses[rows])
-    )
-    # any pairing of configurations
-    ref_rows = rng.integers(0, K, len(rows))
-    got = model.motion_deltas(ref, poses, rows=rows, reference_rows=ref_rows)
-    for i, (e, k) in enumerate(zip(rows, ref_rows, strict=True)):
-        np.testing.assert_array_equal(got[i], model.pair_steps(np.stack([ref[k], poses[e]]))[0])
-    with pytest.raises(InputError, match="whole repeats"):
-        model.motion_deltas(ref, poses[:-1])
-    with pytest.raises(InputError, match="rows"):
-        model.motion_deltas(ref, poses, rows=[0, C * K])
     with pytest.raises(InputError, match="reference_rows"):
-        model.motion_deltas(ref, poses, rows=rows, reference_rows=ref_rows + K)
+        model.motion_deltas(ref, poses, pair_of[:-1])
+    with pytest.raises(InputError, match="reference_rows"):
+        model.motion_deltas(ref, poses, pair_of + K)
+    with pytest.raises(InputError, match="rows"):
+        model.motion_deltas(ref, poses, pair_of[:2], rows=[0, N])

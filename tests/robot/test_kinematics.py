@@ -312,6 +312,8 @@ def test_path_ik_chains_the_nearest_solution(robot, rng):
     # at the wrist singularity, as in the test above)
     np.testing.assert_array_equal(o3, ok[:40])
     np.testing.assert_allclose(robot.fk(g3[o3]), T[:40][o3], atol=1e-9)
+    g5, o5 = slow.ik_nearest_path(T[:40, :0], q0[:40])
+    assert g5.shape == (40, 0, 6) and o5.shape == (40, 0)
     g4, o4 = robot.ik_nearest_path(T[:, :0], q0)  # no target (a profile without via-points)
     assert g4.shape == (300, 0, 6) and o4.shape == (300, 0)
     with pytest.raises(InputError, match="P, 4, 4"):

@@ -436,67 +436,58 @@ class CollisionModel:
         self,
         reference: ArrayLike,
         poses: ArrayLike,
+        reference_rows: ArrayLike,
         validate: bool = True,
         per_motion: bool = False,
         rows: ArrayLike | None = None,
-        reference_rows: ArrayLike | None = None,
     ) -> NDArray[np.float64]:
-        """How far each checked pair's bodies are moved, relative to each other, from a
-        reference motion to others sampled on the same grid.
+        """How far each checked pair's bodies are moved, relative to each other, between
+        configurations of two motions.
 
         Parameters
         ----------
         reference : (K, B, 4, 4) array_like of float
-            Poses as in :meth:`check`: K configurations.
-        poses : (C * K, B, 4, 4) array_like of float
-            C motions of K configurations each, one after the other: configuration e is
-            compared with configuration ``e % K`` of the reference.
+            Poses as in :meth:`check`: the configurations of one motion.
+        poses : (N, B, 4, 4) array_like of float
+            Poses of others.
+        reference_rows : (R,) int array_like
+            The reference configuration each compared configuration is compared with (any
+            pairing is allowed: the bound is of the two configurations compared).
         validate, per_motion : bool
             As in :meth:`pair_steps`.
         rows : (R,) int array_like, optional
-            Compare these configurations of ``poses`` (in place, as ``rows`` of
-            :meth:`check`), the i-th with reference configuration ``i % K``...
-        reference_rows : (R,) int array_like, optional
-            ... or with reference configuration ``reference_rows[i]`` (any pairing is
-            allowed: the bound is of the two configurations compared).
+            The configurations of ``poses`` compared (in place, as ``rows`` of
+            :meth:`check`); default all N (then R = N).
 
         Returns
         -------
-        (C * K, P) float, m (or (C * K, M) per motion)
-            The bound of :meth:`pair_steps` between configuration e and its reference
-            configuration instead of between consecutive ones: with the swept clearances
-            ``L`` of the reference, a pair is at least ``L - delta`` apart in the other
-            configuration (distance is 1-Lipschitz), which proves it clear without a check.
+        (R, P) float, m (or (R, M) per motion)
+            The bound of :meth:`pair_steps` between configuration ``rows[i]`` and reference
+            configuration ``reference_rows[i]`` instead of between consecutive ones: with
+            the swept clearances ``L`` of the reference, a pair is at least ``L - delta``
+            apart in the other configuration (distance is 1-Lipschitz), which proves it
+            clear without a check.
         """
         if validate:
             A, T = self._poses(reference), self._poses(poses)
         else:
             A = np.ascontiguousarray(reference, dtype=np.float64)
             T = np.ascontiguousarray(poses, dtype=np.float64)
+        if A.shape[1:] != T.shape[1:]:
+            raise InputError(f"reference {A.shape} and poses {T.shape} differ in bodies")
         if rows is None:
             idx = np.arange(len(T), dtype=np.int64)
         else:
             idx = np.ascontiguousarray(np.asarray(rows), dtype=np.int64).ravel()
             if len(idx) and not (0 <= idx.min() and idx.max() < len(T)):
                 raise InputError(f"rows must lie in 0..{len(T) - 1}", field="rows")
-        if A.shape[1:] != T.shape[1:]:
-            raise InputError(f"reference {A.shape} and poses {T.shape} differ in bodies")
-        if reference_rows is None:
-            if len(A) == 0 or len(idx) % len(A):
-                raise InputError(
-                    f"poses ({len(idx)} of shape {T.shape[1:]}) must hold whole repeats of "
-                    f"the reference's grid {A.shape}",
-                    field="poses",
-                )
-            ref = np.arange(len(idx), dtype=np.int64) % max(len(A), 1)
-        else:
-            ref = np.ascontiguousarray(np.asarray(reference_rows), dtype=np.int64).ravel()
-            if ref.shape != idx.shape or (len(ref) and not 0 <= ref.min() <= ref.max() < len(A)):
-                raise InputError(
-                    f"reference_rows must pair each compared configuration with one of "
-                    f"0..{len(A) - 1}",
-                    field="reference_rows",
-                )
+        ref = np.ascontiguousarray(np.asarray(reference_rows), dtype=np.int64).ravel()
+        if ref.shape != idx.shape or (len(ref) and not 0 <= ref.min() <= ref.max() < len(A)):
+            raise InputError(
+                f"reference_rows must pair each of the {len(idx)} compared configurations "
+                f"with one of 0..{len(A) - 1}",
+                field="reference_rows",
+            )
         out = np.zeros((len(idx), len(self._motions)))
         if len(out) and len(self._motions):
             _pair_deltas(A, ref, T, idx, self._motions, self._nd_sph, self._root, out)

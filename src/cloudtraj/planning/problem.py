@@ -249,9 +249,8 @@ class PlanProblem:
         processes, :class:`~cloudtraj.planning.parallel.SharedEvaluation`).
 
         ``near`` (n_var,), optional: a candidate close to those of X (the incumbent of a
-        local search). The candidates with its intervals, hence its sample times, reuse its
-        clearances to prove most of their samples clear without a check (see
-        :meth:`_collision`); the values are the same, to the bit, as without it.
+        local search). Its clearances prove most samples of the candidates clear without a
+        check (see :meth:`_collision`); the values are the same, to the bit, as without it.
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if near is not None:
@@ -408,10 +407,7 @@ class PlanProblem:
             k = np.arange(M) - np.repeat(offs[:-1], K)
             frac = k / np.maximum(np.repeat(K, K) - 1, 1)
             j = np.rint(frac * (len(near.low) - 1)).astype(np.int64)
-            delta = model.motion_deltas(
-                near.poses, poses, validate=False, per_motion=True, reference_rows=j,
-                rows=np.arange(M),
-            )  # fmt: skip
+            delta = model.motion_deltas(near.poses, poses, j, validate=False, per_motion=True)
             need = margin + np.max(delta + sw - near.sw[j], axis=1)
             open_ = near.low[j] < need
 

@@ -739,14 +739,14 @@ class Robot:
             raise InputError(f"T must have shape (..., P, 4, 4), got {Ta.shape}")
         fast = self._principal
         if self.opw is None or fast is None or self.n_joints != 6:
-            ref = np.asarray(q_ref, dtype=np.float64)
-            qs, oks = [], []
+            ref = check_q(q_ref, self.n_joints, "q_ref")
+            batch = np.broadcast_shapes(Ta.shape[:-3], ref.shape[:-1])
+            q = np.full(batch + Ta.shape[-3:-2] + (self.n_joints,), np.nan)
+            ok = np.zeros(batch + Ta.shape[-3:-2], dtype=bool)
             for k in range(Ta.shape[-3]):
-                q, ok = self.ik_nearest_batch(Ta[..., k, :, :], ref)
-                ref = np.where(ok[..., None], q, ref)
-                qs.append(q)
-                oks.append(ok)
-            return np.stack(qs, axis=-2), np.stack(oks, axis=-1)
+                q[..., k, :], ok[..., k] = self.ik_nearest_batch(Ta[..., k, :, :], ref)
+                ref = np.where(ok[..., k, None], q[..., k, :], ref)
+            return q, ok
         return self._ik_nearest_compiled(Ta, q_ref, fast, path=True)
 
     def _ik_nearest_compiled(
