@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any, TypeVar
@@ -52,6 +52,8 @@ def validate_model(model: type[M], data: Any, file: str | None = None) -> M:
         msg = err["msg"]
         if err.get("type") == "missing":
             msg = "required field is missing"
+        elif err.get("type") == "value_error":
+            msg = msg.removeprefix("Value error, ")
         value = None if err.get("type") == "missing" else err.get("input")
         if isinstance(value, dict):
             value = None
@@ -63,21 +65,36 @@ def load_yaml_model(model: type[M], path: str | os.PathLike[str]) -> M:
     return validate_model(model, read_yaml(path), file=str(path))
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _create_temp(folder: Path, name: str) -> tuple[int, str]:
+    """Create a new, empty temporary file in ``folder`` with the mode ``open(..., "w")``
+    would give it (0o666 less the user's umask), and return (fd, path).
+
+    The kernel applies the umask to ``os.open``'s mode itself, so the process umask is never
+    read or changed (``os.umask`` can only be read by setting it, which races with other
+    threads). ``O_EXCL`` with a random name is what ``tempfile.mkstemp`` does, minus its
+    fixed mode 0o600.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = str(folder / f".{name}.{secrets.token_hex(6)}.tmp")
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"no free temporary name in {folder}")  # pragma: no cover
 
 
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike[str], mode: str = "w", **kwargs: Any) -> Iterator[IO[Any]]:
-    """Open a temporary file next to ``path``; rename it into place on success only."""
+    """Open a temporary file next to ``path``; rename it into place on success only.
+
+    The file gets the permissions a plain ``open(path, "w")`` gives (0o666 less the
+    user's umask); the process umask is left untouched.
+    """
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    fd, tmp = _create_temp(p.parent, p.name)
     try:
-        # mkstemp makes the file private (0600); give it the permissions open() would
-        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
         os.replace(tmp, p)

@@ -1,7 +1,10 @@
-"""Small shared validators for array arguments (shapes, finiteness, positivity)."""
+"""Small shared validators: array arguments (shapes, finiteness, positivity) and the
+finite, bounded numbers of every input file (:func:`check_real`, :func:`bounded`)."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -60,8 +63,6 @@ def as_float_array(
 
 def positive_float(value: Any, name: str, unit: str = "m") -> float:
     """``value`` as a positive finite float, else an InputError naming ``name`` and ``unit``."""
-    import math
-
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
@@ -69,3 +70,62 @@ def positive_float(value: Any, name: str, unit: str = "m") -> float:
     if not math.isfinite(v) or v <= 0.0:
         raise InputError(f"{name} must be a positive finite number ({unit})", value=value)
     return v
+
+
+def _num(x: float) -> str:
+    return f"{x:g}"
+
+
+def check_real(
+    value: float,
+    unit: str = "",
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    open_lo: bool = False,
+) -> float:
+    """``value`` if it is finite and within the bounds, else a ValueError that states them.
+
+    The one finiteness-and-range rule of every number read from a file (see
+    :mod:`cloudtraj._fields`). ``lo``/``hi`` of None leave that side open (finiteness still holds);
+    ``open_lo`` makes the lower bound strict (``lo < value``).
+
+    Raises
+    ------
+    ValueError
+        NaN, inf, or a value outside ``[lo, hi]`` (``(lo, hi]`` with ``open_lo``); the
+        message gives the accepted range and unit.
+    """
+    v = float(value)
+    if lo is not None and hi is not None:
+        want = f"a number in {'(' if open_lo else '['}{_num(lo)}, {_num(hi)}]"
+    elif hi is not None:
+        want = f"a number <= {_num(hi)}"
+    elif lo is not None:
+        want = f"a number {'>' if open_lo else '>='} {_num(lo)}"
+    else:
+        want = "a number"
+    want += f" {unit}" if unit else ""
+    if not math.isfinite(v):
+        raise ValueError(f"must be finite, {want}, not {'NaN' if math.isnan(v) else 'inf'}")
+    if lo is not None and (v <= lo if open_lo else v < lo):
+        raise ValueError(f"must be {want}")
+    if hi is not None and v > hi:
+        raise ValueError(f"must be {want}")
+    return v
+
+
+def bounded(
+    unit: str = "",
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    open_lo: bool = False,
+) -> Callable[[float], float]:
+    """The validator ``v -> check_real(v, unit, lo, hi, open_lo=open_lo)``, for pydantic's
+    ``AfterValidator`` (the field types of :mod:`cloudtraj._fields` are built from it)."""
+
+    def check(v: float) -> float:
+        return check_real(v, unit, lo, hi, open_lo=open_lo)
+
+    return check

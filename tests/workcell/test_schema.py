@@ -71,8 +71,8 @@ def test_negative_box_size(tmp_path):
         d["machines"][0]["geometry"][0]["box"]["size"] = [0.6, -0.5, 0.4]
 
     path = _cell(tmp_path, edit)
-    field = "machines[0].geometry[0].box.size"
-    with pytest.raises(InputError, match=_msg(path, field, "box size must be > 0")) as exc:
+    field = "machines[0].geometry[0].box.size[1]"
+    with pytest.raises(InputError, match=_msg(path, field, r"a number in \(0, 1000\] m")) as exc:
         Workcell.from_yaml(path)
     assert exc.value.file == str(path) and exc.value.field == field
 
@@ -228,3 +228,135 @@ def test_not_yaml_and_missing_file(tmp_path):
         Workcell.from_yaml(bad)
     with pytest.raises(InputError, match="absent.yaml.*file not found"):
         Workcell.from_yaml(tmp_path / "absent.yaml")
+
+
+# ---------------------------------------------------------------- finite, bounded numbers
+def _set(data: dict, path: str, value) -> None:
+    """Set ``data`` at a dotted path with [i] indices (``machines[0].pose.xyz[1]``)."""
+    keys = re.findall(r"[^.\[\]]+", path)
+    node = data
+    for k in keys[:-1]:
+        node = node[int(k)] if k.isdigit() else node.setdefault(k, {})
+    last = keys[-1]
+    if last.isdigit():
+        node[int(last)] = value
+    else:
+        node[last] = value
+
+
+def _extra_geometry(d: dict) -> None:
+    """Give the base cell the optional fields, so that each can be broken on its own."""
+    d["tool"]["com"] = [0.0, 0.0, 0.15]
+    d["tool"]["inertia"] = [[0.5, 0, 0], [0, 0.5, 0], [0, 0, 0.3]]
+    d["machines"][0]["geometry"].append(
+        {"cylinder": {"radius": 0.1, "length": 0.3, "pose": {"xyz": [0.3, 0.3, 0.2]}}}
+    )
+    d["stations"][0]["approach"] = [0.0, 0.0, 0.0]
+    d["collision"]["resolution"] = 0.05
+    d["robot"] = {"model": "irb6640", "base": {"xyz": [0.0, 0.0, 0.0], "rpy_deg": [0, 0, 0]}}
+
+
+NAN, INF = float("nan"), float("inf")
+
+# (field path, bad value, what the message says); one row per class of number in a cell
+CELL_NUMBERS = [
+    ("tool.mass", NAN, r"finite, a number in \[0, 100000\] kg, not NaN"),
+    ("tool.mass", "1.0e308", r"a number in \[0, 100000\] kg"),
+    ("tool.mass", INF, r"not inf"),
+    ("tool.com[0]", NAN, r"\[-1000, 1000\] m, not NaN"),
+    ("tool.inertia[1][1]", "1e400", r"\[-1e\+06, 1e\+06\] kg m\^2, not inf"),
+    ("tool.inertia[0][2]", 1e9, r"\[-1e\+06, 1e\+06\] kg m\^2"),
+    ("tool.tcp.xyz[2]", NAN, r"not NaN"),
+    ("machines[0].pose.xyz[0]", 1e308, r"\[-1000, 1000\] m"),
+    ("machines[0].pose.rpy_deg[2]", -INF, r"\[-360, 360\] deg, not inf"),
+    ("machines[0].geometry[0].box.size[2]", 1e308, r"\(0, 1000\] m"),
+    ("machines[0].geometry[0].box.pose.xyz[1]", NAN, r"not NaN"),
+    ("machines[0].geometry[1].cylinder.radius", NAN, r"\(0, 1000\] m, not NaN"),
+    ("machines[0].geometry[1].cylinder.length", 5e3, r"\(0, 1000\] m"),
+    ("stations[0].tcp.rpy_deg[1]", NAN, r"not NaN"),
+    ("stations[0].approach[2]", INF, r"not inf"),
+    ("collision.spacing", NAN, r"\(0, 0.5\] m, not NaN"),
+    ("collision.margin", INF, r"\[0, 1\] m, not inf"),
+    ("collision.resolution", NAN, r"\(0, 0.5\] m, not NaN"),
+    ("robot.base.xyz[0]", 2e3, r"\[-1000, 1000\] m"),
+    ("robot.base.rpy_deg[0]", NAN, r"not NaN"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "text"), CELL_NUMBERS, ids=lambda x: str(x))
+def test_non_finite_and_absurd_numbers_are_refused(tmp_path, field, value, text):
+    def edit(d):
+        _extra_geometry(d)
+        _set(d, field, value)
+
+    path = _cell(tmp_path, edit)
+    with pytest.raises(InputError, match=_msg(path, field, text)) as exc:
+        Workcell.from_yaml(path)
+    assert exc.value.file == str(path) and exc.value.field == field
+
+
+def test_scale_of_a_geometry_file_is_bounded(tmp_path):
+    np.savetxt(tmp_path / "m.xyz", PointCloud.box([0.3, 0.3, 0.3], 0.05).points)
+    for value, text in ((NAN, r"not NaN"), (1e308, r"\(0, 1000\]"), (0.0, r"\(0, 1000\]")):
+        path = _cell(tmp_path, lambda d, v=value: _machine_file(d, "cloud", "m.xyz", scale=v))
+        field = "machines[0].geometry[0].cloud.scale"
+        with pytest.raises(InputError, match=_msg(path, field, text)):
+            Workcell.from_yaml(path)
+
+
+def test_extra_geometry_base_is_valid(tmp_path):
+    """The cell the number tests break is itself valid (so each refusal is the field's)."""
+    cell = Workcell.from_yaml(_cell(tmp_path, _extra_geometry))
+    assert cell.resolution == 0.05 and cell.tool.mass == 20.0
+
+
+def _robot_file(tmp_path: Path, field: str | None = None, value=None) -> Path:
+    from importlib import resources
+
+    ref = resources.files("cloudtraj.robot") / "data" / "irb6640.yaml"
+    data = yaml.safe_load(ref.read_text(encoding="utf-8"))
+    data["links"][2]["inertia"] = [[40.0, 0, 0], [0, 60.0, 0], [0, 0, 30.0]]
+    data["links"][2]["com"] = [0.0, 0.0, 0.5]
+    data["payload"] = {"mass": 10.0, "com": [0, 0, 0.1]}
+    if field is not None:
+        _set(data, field, value)
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data), encoding="utf-8")
+    return path
+
+
+# the robot file, loaded through the cell's robot.model: limits, chain, inertia, balancer
+ROBOT_NUMBERS = [
+    ("limits.torque[0]", NAN, r"finite, a number <= 1e\+07 N m, not NaN"),
+    ("limits.torque[2]", INF, r"not inf"),
+    ("limits.velocity[3]", "1.0e308", r"a number <= 1000 rad/s"),
+    ("limits.acceleration[5]", NAN, r"rad/s\^2, not NaN"),
+    ("limits.position[1][0]", -INF, r"\[-12.5664, 12.5664\] rad, not inf"),
+    ("kinematics.dh.d[3]", NAN, r"\[-1000, 1000\] m, not NaN"),
+    ("kinematics.dh.alpha[0]", INF, r"rad, not inf"),
+    ("kinematics.opw.c2", 1e308, r"\[-1000, 1000\] m"),
+    ("links[2].mass", "1.0e308", r"\[0, 100000\] kg"),
+    ("links[2].com[2]", NAN, r"m, not NaN"),
+    ("links[2].inertia[0][0]", INF, r"kg m\^2, not inf"),
+    ("links[1].geometry[0].cylinder.radius", NAN, r"\(0, 1000\] m, not NaN"),
+    ("links[0].geometry[0].box.size[0]", 1e308, r"\(0, 1000\] m"),
+    ("links[0].geometry[0].box.center[0]", NAN, r"not NaN"),
+    ("payload.mass", NAN, r"kg, not NaN"),
+    ("balancer.k_Nm", 1e308, r"\[0, 1e\+07\] N m"),
+]
+
+
+@pytest.mark.parametrize(("field", "value", "text"), ROBOT_NUMBERS, ids=lambda x: str(x))
+def test_non_finite_robot_numbers_are_refused(tmp_path, field, value, text):
+    robot = _robot_file(tmp_path, field, value)
+    path = _cell(tmp_path, lambda d: d.__setitem__("robot", {"model": "robot.yaml"}))
+    with pytest.raises(InputError, match=_msg(robot, field, text)) as exc:
+        Workcell.from_yaml(path)
+    assert exc.value.file == str(robot) and exc.value.field == field
+
+
+def test_robot_file_base_is_valid(tmp_path):
+    _robot_file(tmp_path)
+    path = _cell(tmp_path, lambda d: d.__setitem__("robot", {"model": "robot.yaml"}))
+    cell = Workcell.from_yaml(path)
+    assert cell.robot.mass[1] == 220.0 and cell.robot.inertia[1][1, 1] == 60.0

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import warnings
 from collections.abc import Iterable
 from pathlib import Path
@@ -413,7 +412,8 @@ class PointCloud:
         """Write the cloud; format from the suffix, written atomically.
 
         The data go to a temporary file in the same folder, which then replaces
-        ``path`` (``os.replace``), so a reader never sees a half-written file.
+        ``path`` (``os.replace``), so a reader never sees a half-written file. The file
+        gets the permissions of a plain ``open(path, "w")``: 0o666 less the user's umask.
 
         Parameters
         ----------
@@ -432,34 +432,29 @@ class PointCloud:
         folder = p.parent if str(p.parent) else Path(".")
         if not folder.is_dir():
             raise InputError("folder does not exist", file=str(p))
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                pts = self._points
-                if suffix == ".ply":
-                    _write_ply(f, pts, binary)
-                elif suffix == ".pcd":
-                    import pypcd4
+        from typing import BinaryIO, cast
 
-                    enc = pypcd4.Encoding.BINARY if binary else pypcd4.Encoding.ASCII
-                    pc = pypcd4.PointCloud.from_points(pts, ("x", "y", "z"), (np.float64,) * 3)
-                    if binary:
-                        pc.save(f, encoding=enc)
-                    else:
-                        f.write(_pcd_ascii(pts))
-                elif suffix == ".npy":
-                    np.save(f, np.asarray(pts))
+        from cloudtraj._io import atomic_open
+
+        with atomic_open(p, "wb") as f:
+            pts = self._points
+            if suffix == ".ply":
+                _write_ply(f, pts, binary)
+            elif suffix == ".pcd":
+                import pypcd4
+
+                enc = pypcd4.Encoding.BINARY if binary else pypcd4.Encoding.ASCII
+                pc = pypcd4.PointCloud.from_points(pts, ("x", "y", "z"), (np.float64,) * 3)
+                if binary:
+                    pc.save(cast("BinaryIO", f), encoding=enc)
                 else:
-                    if suffix == ".csv":
-                        f.write(b"x,y,z\n")
-                    np.savetxt(f, pts, fmt="%.17g", delimiter="," if suffix == ".csv" else " ")
-            os.replace(tmp, p)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+                    f.write(_pcd_ascii(pts))
+            elif suffix == ".npy":
+                np.save(f, np.asarray(pts))
+            else:
+                if suffix == ".csv":
+                    f.write(b"x,y,z\n")
+                np.savetxt(f, pts, fmt="%.17g", delimiter="," if suffix == ".csv" else " ")
 
 
 # ---------------------------------------------------------------------- readers

@@ -1,12 +1,29 @@
-"""Pydantic schema of a robot file (YAML). See ``data/irb6640.yaml`` for a commented example."""
+"""Pydantic schema of a robot file (YAML). See ``data/irb6640.yaml`` for a commented example.
+
+Every number must be finite and within the physical bounds of :mod:`cloudtraj._fields`
+(lengths within 1000 m, angles within two turns, masses <= 1e5 kg, ...).
+"""
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-Vec3 = tuple[float, float, float]
+from cloudtraj._fields import (
+    Acceleration,
+    AngleRad,
+    BalancerK,
+    Coord,
+    Inertia,
+    Mass,
+    Size,
+    Sizes,
+    Torque,
+    Unit,
+    Vec3,
+    Velocity,
+)
 
 
 class _Strict(BaseModel):
@@ -15,20 +32,13 @@ class _Strict(BaseModel):
 
 class BoxSpec(_Strict):
     center: Vec3
-    size: Vec3
-
-    @field_validator("size")
-    @classmethod
-    def _positive(cls, v: Vec3) -> Vec3:
-        if min(v) <= 0:
-            raise ValueError("every box size must be > 0 m")
-        return v
+    size: Sizes
 
 
 class CylinderSpec(_Strict):
     center: Vec3
-    radius: float = Field(gt=0)
-    length: float = Field(gt=0)
+    radius: Size
+    length: Size
     axis: Literal["x", "y", "z"] = "z"
 
 
@@ -47,18 +57,18 @@ class Primitive(_Strict):
 
 class LinkSpec(_Strict):
     name: str
-    mass: float = Field(default=0.0, ge=0)
+    mass: Mass = 0.0
     com: Vec3 | None = None
-    inertia: tuple[Vec3, Vec3, Vec3] | None = None
+    inertia: Inertia | None = None
     geometry: list[Primitive] = []
 
 
 class DHSpec(_Strict):
-    d: list[float]
-    a: list[float]
-    alpha: list[float]
-    theta_offset: list[float] | None = None
-    sign: list[float] | None = None
+    d: list[Coord]
+    a: list[Coord]
+    alpha: list[AngleRad]
+    theta_offset: list[AngleRad] | None = None
+    sign: list[Unit] | None = None
 
     @model_validator(mode="after")
     def _lengths(self) -> DHSpec:
@@ -73,15 +83,23 @@ class DHSpec(_Strict):
 
 
 class OPWSpec(_Strict):
-    a1: float
-    a2: float
-    b: float
-    c1: float
-    c2: float
-    c3: float
-    c4: float
-    offsets: list[float] = [0.0] * 6
-    signs: list[float] = [1.0] * 6
+    a1: Coord
+    a2: Coord
+    b: Coord
+    c1: Coord
+    c2: Coord
+    c3: Coord
+    c4: Coord
+    offsets: list[AngleRad] = [0.0] * 6
+    signs: list[Unit] = [1.0] * 6
+
+    @model_validator(mode="after")
+    def _signs(self) -> OPWSpec:
+        if len(self.offsets) != 6 or len(self.signs) != 6:
+            raise ValueError("OPW 'offsets' and 'signs' need 6 entries each")
+        if any(s not in (1.0, -1.0) for s in self.signs):
+            raise ValueError("OPW 'signs' entries must be +1 or -1")
+        return self
 
 
 class KinematicsSpec(_Strict):
@@ -90,21 +108,21 @@ class KinematicsSpec(_Strict):
 
 
 class LimitsSpec(_Strict):
-    position: list[tuple[float, float]]
-    velocity: list[float]
-    acceleration: list[float]
-    torque: list[float]
+    position: list[tuple[AngleRad, AngleRad]]
+    velocity: list[Velocity]
+    acceleration: list[Acceleration]
+    torque: list[Torque]
 
 
 class BalancerSpec(_Strict):
     joint: int = Field(default=2, ge=1)
-    k_Nm: float = Field(default=0.0, ge=0)
+    k_Nm: BalancerK = 0.0
 
 
 class PayloadSpec(_Strict):
-    mass: float = Field(default=0.0, ge=0)
+    mass: Mass = 0.0
     com: Vec3 = (0.0, 0.0, 0.0)
-    inertia: tuple[Vec3, Vec3, Vec3] | None = None
+    inertia: Inertia | None = None
 
 
 class RobotSpec(_Strict):

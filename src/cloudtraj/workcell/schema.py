@@ -1,16 +1,18 @@
 """Pydantic schema of a workcell file (YAML). ``data/demo_cell.yaml`` is a complete example.
 
 Units: m, kg, degrees only in ``rpy_deg`` fields (roll, pitch, yaw about fixed x, y, z).
-Relative paths are taken from the folder of the cell file.
+Relative paths are taken from the folder of the cell file. Every number must be finite and
+within the physical bounds of :mod:`cloudtraj._fields` (e.g. |xyz| <= 1000 m, sizes in
+(0, 1000] m, masses <= 1e5 kg), so NaN, inf and ``1.0e308`` are refused, naming the field.
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-Vec3 = tuple[float, float, float]
+from cloudtraj._fields import Inertia, Margin, Mass, Rpy, Scale, Size, Sizes, Spacing, Vec3
 
 
 class _Strict(BaseModel):
@@ -21,24 +23,17 @@ class PoseSpec(_Strict):
     """A rigid pose: translation ``xyz`` (m) and fixed-axis roll, pitch, yaw (degrees)."""
 
     xyz: Vec3 = (0.0, 0.0, 0.0)
-    rpy_deg: Vec3 = (0.0, 0.0, 0.0)
+    rpy_deg: Rpy = (0.0, 0.0, 0.0)
 
 
 class BoxSpec(_Strict):
-    size: Vec3
+    size: Sizes
     pose: PoseSpec = PoseSpec()
-
-    @field_validator("size")
-    @classmethod
-    def _positive(cls, v: Vec3) -> Vec3:
-        if min(v) <= 0:
-            raise ValueError("every box size must be > 0 m")
-        return v
 
 
 class CylinderSpec(_Strict):
-    radius: float = Field(gt=0)
-    length: float = Field(gt=0)
+    radius: Size
+    length: Size
     axis: Literal["x", "y", "z"] = "z"
     pose: PoseSpec = PoseSpec()
 
@@ -46,7 +41,7 @@ class CylinderSpec(_Strict):
 class FileSpec(_Strict):
     path: str
     pose: PoseSpec = PoseSpec()
-    scale: float = Field(default=1.0, gt=0)
+    scale: Scale = 1.0
 
 
 class PartSpec(_Strict):
@@ -77,9 +72,9 @@ class RobotRef(_Strict):
 class ToolSpec(_Strict):
     name: str = "tool"
     tcp: PoseSpec
-    mass: float = Field(ge=0)
+    mass: Mass
     com: Vec3 = (0.0, 0.0, 0.0)
-    inertia: tuple[Vec3, Vec3, Vec3] | None = None
+    inertia: Inertia | None = None
     geometry: list[PartSpec] = []
 
 
@@ -108,9 +103,9 @@ class CollisionSpec(_Strict):
     ``resolution``: the distance-grid cell of the precise phase, m (default: the spacing);
     finer gives tighter bounds (faster queries near contact) at more memory and build time."""
 
-    spacing: float = Field(default=0.03, gt=0, le=0.5)
-    margin: float = Field(default=0.02, ge=0, le=1.0)
-    resolution: float | None = Field(default=None, gt=0, le=0.5)
+    spacing: Spacing = 0.03
+    margin: Margin = 0.02
+    resolution: Spacing | None = None
 
 
 class CellSpec(_Strict):
