@@ -20,6 +20,25 @@ Array = NDArray[np.float64]
 GRAVITY = np.array([0.0, 0.0, -9.81])  # pinocchio's default, so the two agree
 
 
+def gravity_in_base(base: Any, world: Any = GRAVITY) -> Array:
+    """Gravity (3,) m/s^2 in a robot base frame: ``R.T @ world``.
+
+    Parameters
+    ----------
+    base : (4, 4) or (3, 3) float
+        The base pose (or its rotation ``R``, base frame -> world frame).
+    world : (3,) float, m/s^2
+        Gravity in the world frame (default: 9.81 m/s^2 down the world's z).
+
+    Returns
+    -------
+    g : (3,) float, m/s^2 — (0, 0, -9.81) exactly for an upright base; (0, -9.81, 0) for a
+    wall mount rolled +90 deg about x; (0, 0, 9.81) for a ceiling mount.
+    """
+    R = np.asarray(base, dtype=np.float64)[:3, :3]
+    return R.T @ np.asarray(world, dtype=np.float64) + 0.0  # + 0.0: no negative zeros
+
+
 def rnea(
     placements: Array,
     axes: Array,
@@ -99,15 +118,18 @@ def build_pinocchio_model(
     com: Array,
     inertia: Array,
     names: list[str] | None = None,
+    gravity: Array = GRAVITY,
 ) -> Any:
     """The same chain as a ``pinocchio.Model`` (revolute joints, one body per joint).
 
-    The flange is added as an operational frame named ``flange``.
+    The flange is added as an operational frame named ``flange``; ``gravity`` (3,) m/s^2
+    is in the base frame.
     """
     import pinocchio as pin
 
     model = pin.Model()
     model.name = "cloudtraj"
+    model.gravity = pin.Motion(np.asarray(gravity, dtype=float).copy(), np.zeros(3))
     parent = 0
     n = placements.shape[0]
     for i in range(n):

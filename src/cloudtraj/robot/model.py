@@ -161,12 +161,17 @@ class Robot:
         Link inertial parameters in the link frames, without the payload.
     payload : (mass kg, com (3,) m in the flange frame, inertia (3, 3) kg m^2 about the com)
     balancer_joint : int (0-based) and balancer_k : float, N m
-        Gravity-balancing torque ``-k sin(q_j)`` supplied on joint ``j``.
+        Gravity-balancing torque ``-k sin(q_j)`` supplied on joint ``j`` (a spring: it does
+        not turn with the mounting).
     shapes : list (n + 1) of list of LinkShape
         Index 0 is the fixed base, index i the shapes of moving link i.
     link_names : list (n + 1) of str
     opw : OPWParameters or None
         Enables the analytic inverse kinematics.
+    gravity : (3,) float, m/s^2
+        Gravity's acceleration in the robot's base frame; (0, 0, -9.81) for a floor mount.
+        A cell sets it from its base orientation (:meth:`with_gravity`), so that wall and
+        ceiling mounts get their true static torques.
     """
 
     name: str
@@ -187,6 +192,7 @@ class Robot:
     link_names: list[str] = field(default_factory=list)
     opw: OPWParameters | None = None
     source: str = ""
+    gravity: Array = field(default_factory=lambda: _dyn.GRAVITY.copy())
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -527,6 +533,21 @@ class Robot:
         I = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float)
         return replace(self, payload=(float(mass), np.asarray(com, dtype=float), I))
 
+    def with_gravity(self, gravity: Any) -> Robot:
+        """A copy whose dynamics use ``gravity`` (3,) m/s^2, given in the base frame.
+
+        For a base turned by ``R`` (base frame -> world) in a world with gravity ``g_w``,
+        pass ``R.T @ g_w`` (:func:`cloudtraj.robot.dynamics.gravity_in_base`).
+        """
+        g = np.asarray(gravity, dtype=np.float64)
+        if g.shape != (3,) or not np.all(np.isfinite(g)) or np.linalg.norm(g) > 1e3:
+            raise InputError(
+                "gravity must be a finite (3,) vector of at most 1000 m/s^2",
+                field="gravity",
+                value=gravity,
+            )
+        return replace(self, gravity=g + 0.0)  # + 0.0: no negative zeros
+
     @cached_property
     def _principal(self) -> tuple[Array, Array, Array] | None:
         """(offsets (n, 3), axis index (n,), axis sign (n,)) when the FK kernel applies."""
@@ -827,7 +848,7 @@ class Robot:
         A, B, C, t = self._rnea_terms
         q_f, qd_f, qdd_f = flat
         _kernels.rnea(
-            A, B, C, t, self.axes, mass, com, inertia, _dyn.GRAVITY, q_f, qd_f, qdd_f, tau
+            A, B, C, t, self.axes, mass, com, inertia, self.gravity, q_f, qd_f, qdd_f, tau
         )
         return tau.reshape(shape) - self.balancer_torque(qa)
 
@@ -844,10 +865,18 @@ class Robot:
         return self.inverse_dynamics(qa, z, z)
 
     def pinocchio_model(self) -> Any:
-        """A ``pinocchio.Model`` of this chain with the payload merged (no balancer)."""
+        """A ``pinocchio.Model`` of this chain with the payload merged and this robot's
+        gravity (no balancer)."""
         mass, com, inertia = self._dyn_params
         return _dyn.build_pinocchio_model(
-            self.placements, self.axes, self.flange, mass, com, inertia, self.joint_names
+            self.placements,
+            self.axes,
+            self.flange,
+            mass,
+            com,
+            inertia,
+            self.joint_names,
+            gravity=self.gravity,
         )
 
     def __repr__(self) -> str:
@@ -865,4 +894,7 @@ class Robot:
             )
         total = float(self.mass.sum())
         lines.append(f"moving mass {total:.0f} kg; payload {self.payload[0]:.1f} kg")
+        if not np.array_equal(self.gravity, _dyn.GRAVITY):
+            g = self.gravity
+            lines.append(f"gravity in the base frame ({g[0]:.3f}, {g[1]:.3f}, {g[2]:.3f}) m/s^2")
         return "\n".join(lines)

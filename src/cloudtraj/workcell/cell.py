@@ -92,7 +92,8 @@ class Workcell:
     Attributes
     ----------
     name : str
-    robot : Robot — carries the tool's mass as its payload.
+    robot : Robot — carries the tool's mass as its payload, and gravity turned into its
+        base frame (wall and ceiling mounts).
     base : (4, 4) float — the robot base in the cell frame.
     tool : Tool
     machines : list of Machine
@@ -115,9 +116,14 @@ class Workcell:
         source: str = "",
         resolution: float | None = None,
     ) -> None:
+        from cloudtraj.robot.dynamics import gravity_in_base
+
         self.name = name
-        self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia)
         self.base = np.asarray(base, dtype=np.float64)
+        # gravity points down the cell's z; the robot's dynamics take it in its base frame
+        self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia).with_gravity(
+            gravity_in_base(self.base)
+        )
         self.tool = tool
         self.machines = machines
         self.stations = stations
