@@ -82,6 +82,31 @@ class PlanResult:
     generations: int = 0
     output_dt: float = 0.01
 
+    def __post_init__(self) -> None:
+        """Fail closed: a plan whose reported figures hold NaN or inf is not feasible."""
+        if not self.feasible:
+            return
+        bad = [
+            name
+            for name, v in (
+                ("execution_time_s", self.execution_time_s),
+                ("jerk_integral", self.jerk_integral),
+                ("objective", self.objective),
+                ("min_clearance_m", self.min_clearance_m),
+                ("velocity_ratio", self.velocity_ratio),
+                ("acceleration_ratio", self.acceleration_ratio),
+                ("torque_ratio", self.torque_ratio),
+            )
+            if not np.all(np.isfinite(np.asarray(v, dtype=np.float64)))
+        ]
+        if bad:
+            self.feasible = False
+            self.status = PlanStatus.INFEASIBLE
+            self.violations = [f"non-finite {name} (NaN or inf)" for name in bad] + list(
+                self.violations
+            )
+            self.message = "not feasible: " + "; ".join(self.violations[:3])
+
     def to_dict(self) -> dict[str, Any]:
         d = {
             "status": self.status,
