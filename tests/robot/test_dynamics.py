@@ -168,6 +168,15 @@ def test_with_gravity_refuses_bad_vectors(robot, bad):
         robot.with_gravity(bad)
 
 
+@pytest.mark.parametrize(
+    ("com", "inertia", "field"),
+    [([np.nan, 0, 0.28], None, "com"), ([0, 0, 0.3], np.diag([1.0, np.inf, 1.0]), "inertia")],
+)
+def test_with_payload_refuses_non_finite_values(robot, com, inertia, field):
+    with pytest.raises(InputError, match=f"field '{field}'"):
+        robot.with_payload(20.0, com, inertia)
+
+
 def test_wall_mounted_cell_gets_gravity_turned(tmp_path, rng):
     """A cell file with robot.base.rpy_deg [90, 0, 0]: the cell's robot uses (0, -9.81, 0)."""
     from cloudtraj import Workcell

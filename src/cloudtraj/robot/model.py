@@ -530,8 +530,15 @@ class Robot:
         """
         if not np.isfinite(mass) or mass < 0:
             raise InputError("payload mass must be >= 0 kg", field="mass", value=mass)
+        c = np.asarray(com, dtype=float)
         I = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float)
-        return replace(self, payload=(float(mass), np.asarray(com, dtype=float), I))
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise InputError("payload com must be a finite (3,) vector, m", field="com", value=com)
+        if I.shape != (3, 3) or not np.all(np.isfinite(I)):
+            raise InputError(
+                "payload inertia must be a finite (3, 3) matrix, kg m^2", field="inertia"
+            )
+        return replace(self, payload=(float(mass), c, I))
 
     def with_gravity(self, gravity: Any) -> Robot:
         """A copy whose dynamics use ``gravity`` (3,) m/s^2, given in the base frame.
