@@ -87,8 +87,8 @@ def check_real(
     """``value`` if it is finite and within the bounds, else a ValueError that states them.
 
     The one finiteness-and-range rule of every number read from a file (see
-    :mod:`cloudtraj._fields`). ``lo``/``hi`` of None leave that side open (finiteness still holds);
-    ``open_lo`` makes the lower bound strict (``lo < value``).
+    :mod:`cloudtraj._fields`). ``lo`` or ``hi`` of None leaves that side unbounded (the
+    value must still be finite); ``open_lo`` makes the lower bound strict (``lo < value``).
 
     Raises
     ------
