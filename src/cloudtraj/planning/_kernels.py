@@ -249,3 +249,40 @@ def velocity_acceleration_peaks(
                     abest = max(abest, _max_abs01(pa, d - 2, ders, pts, new))
             vmax[c, j] = vbest
             amax[c, j] = abest
+
+
+@numba.njit(cache=True, nogil=True)
+def fraction_positions(
+    coeffs: NDArray[np.float64],
+    breaks: NDArray[np.float64],
+    cand: NDArray[np.int64],
+    u: NDArray[np.float64],
+    q: NDArray[np.float64],
+) -> None:  # pragma: no cover - compiled
+    """Positions of C piecewise polynomials at fractions of their motions.
+
+    coeffs (C, S, n, d + 1), ascending powers of the time since the segment's start;
+    breaks (C, S + 1); cand (R,) the candidate of each request and u (R,) its fraction of
+    the motion in [0, 1] (time ``u * T`` with T = breaks[c, S]). Output q (R, n).
+
+    A fraction, unlike a time, does not change when a motion is traversed faster: at the
+    same u, a uniformly time-scaled candidate is at the same configuration.
+    """
+    S = coeffs.shape[1]
+    n = coeffs.shape[2]
+    deg = coeffs.shape[3] - 1
+    for r in range(len(u)):
+        c = cand[r]
+        T = breaks[c, S]
+        t = min(max(u[r], 0.0), 1.0) * T
+        lo = 0
+        hi = S - 1
+        while lo < hi:  # the last segment whose start is <= t
+            mid = (lo + hi + 1) // 2
+            if breaks[c, mid] <= t:
+                lo = mid
+            else:
+                hi = mid - 1
+        tau = t - breaks[c, lo]
+        for j in range(n):
+            q[r, j] = _horner_row(coeffs[c, lo], j, deg, tau)

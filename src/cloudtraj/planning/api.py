@@ -32,11 +32,15 @@ class PlanOptions:
     """Settings of the search. Units: s, m.
 
     pop_size, generations : GA population and generation count.
-    dt : sample step of the torque, position and collision constraints during the search
-        (the chapter used 0.1 s). Each pair's clearance at a sample must exceed the margin
-        by half the pair's relative displacement to the neighbouring samples (its sweep),
-        so that the search does not slip between samples; the final check is always at
-        ``verify_dt`` (1 ms).
+    dt : sample step (s) of the torque and position constraints during the search (the
+        chapter used 0.1 s); the final check is always at ``verify_dt`` (1 ms).
+    path_step : spacing (rad, the largest joint displacement) of the collision samples
+        along the path. Collision is decided on the geometric path, not the clock: the
+        samples sit at fixed fractions of the motion, each pair's clearance at a sample
+        must exceed the margin by half the pair's relative displacement to the
+        neighbouring samples (its sweep), and where a sample's slack is smaller than its
+        sweep the motion around it is subdivided. A path traversed faster gets the same
+        verdict; the final check is at ``verify_dt`` with exact distances.
     lead : the point whose via-points are searched: "wrist" (the chapter's reading),
         "flange" or "tcp".
     via_margin : how far (m) the via-point box extends beyond the lead points of the start,
@@ -57,6 +61,7 @@ class PlanOptions:
     pop_size: int = 48
     generations: int = 150
     dt: float = 0.025
+    path_step: float = 0.02
     lead: str = "wrist"
     via_margin: float = 0.6
     w_min: float = 0.1
@@ -72,9 +77,10 @@ class PlanOptions:
         for name in ("pop_size", "generations"):
             if getattr(self, name) < 1:
                 raise InputError("must be >= 1", field=name, value=getattr(self, name))
-        for name in ("dt", "verify_dt", "output_dt", "w_min", "via_margin"):
-            if not getattr(self, name) > 0:
-                raise InputError("must be > 0", field=name, value=getattr(self, name))
+        for name in ("dt", "path_step", "verify_dt", "output_dt", "w_min", "via_margin"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v > 0 and np.isfinite(v)):
+                raise InputError("must be a finite number > 0", field=name, value=v)
         if self.orientation not in ("slerp", "joint"):
             raise InputError("must be slerp or joint", field="orientation", value=self.orientation)
         if self.lead not in ("wrist", "flange", "tcp"):
@@ -150,6 +156,10 @@ def plan(
     """
     opts = options or PlanOptions()
     t_wall = time.perf_counter()
+    if not (isinstance(alpha, int | float) and 0.0 <= alpha <= 1.0):  # False for NaN too
+        raise InputError(
+            "must lie in [0, 1] (0: smoothest, 1: fastest)", field="alpha", value=alpha
+        )
     n_via_for(profile, n_via)
     q0, s_name = _endpoint(cell, start, "start")
     q1, g_name = _endpoint(cell, goal, "goal")
@@ -187,6 +197,7 @@ def plan(
         precise=opts.precise,
         collision=opts.collision,
         orientation=opts.orientation,
+        path_step=opts.path_step,
     )
     sub = None
     if profile == "bspline":
@@ -194,6 +205,7 @@ def plan(
             cell, q0, q1, profile="sextic-via", n_via=1, alpha=alpha, dt=opts.dt,
             lead=opts.lead, via_box=box, w_bounds=(opts.w_min, w_max * (p + 1) / 2),
             precise=opts.precise, collision=opts.collision, orientation=opts.orientation,
+            path_step=opts.path_step,
         )  # fmt: skip
     shared = [problem] if sub is None else [problem, sub]
     with SharedEvaluation(shared, usable_processes(processes)):
@@ -230,7 +242,7 @@ def plan(
             except KeyboardInterrupt:
                 search.interrupted = True
         if not search.interrupted:
-            x = time_scale(problem, x)
+            x = time_scale(problem, x, opts.verify_dt)
     return _finish(
         cell,
         problem,

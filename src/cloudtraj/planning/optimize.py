@@ -164,14 +164,56 @@ def pattern_search(
     return x
 
 
-def time_scale(problem: PlanProblem, x: Array) -> Array:
+def torque_scale(problem: PlanProblem, x: Array, dt: float, iterations: int = 4) -> float:
+    """The least uniform time scale ``s`` at which candidate ``x`` meets its torque limits
+    on the samples of the dense verification (step ``dt``, s), exactly.
+
+    Scaling every interval by s keeps the path and gives ``q_s(t) = q(t / s)``, so at a
+    point of the path the velocity is divided by s and the acceleration by s²; inverse
+    dynamics (eq. 6.1) then splits into a part that does not depend on s (gravity and the
+    position-dependent balancer, ``tau(q, 0, 0)``) and one that scales as 1 / s²
+    (inertia, Coriolis and centrifugal terms): ``tau_s = g + d / s²``. On each sample the
+    limits ``|g + d x| <= tau_max`` with ``x = 1 / s²`` hold for x in ``[0, x_max]``,
+    so the least s is ``1 / sqrt(min x_max)``, or ``inf`` if ``|g| > tau_max`` somewhere
+    (no speed is slow enough). The verification samples the scaled trajectory at
+    ``ceil(s T / dt) + 1`` points, which depends on s: the computation is repeated on the
+    grid of the s found until that grid no longer changes.
+    """
+    d = problem.decode(x[None]).traj[0]
+    T = float(d.duration)
+    robot = problem.robot
+    L = robot.limits.torque
+    s = 1.0
+    K_prev = -1
+    for _ in range(iterations):
+        K = int(np.ceil(s * T / dt)) + 1 if np.isfinite(s) and s > 0 else 2
+        if K == K_prev:
+            break
+        K_prev = K
+        t = np.linspace(0.0, T, K)
+        smp = d.sample(t)
+        g = robot.inverse_dynamics(smp.q, np.zeros_like(smp.q), np.zeros_like(smp.q))
+        dyn = robot.inverse_dynamics(smp.q, smp.qd, smp.qdd) - g
+        if np.any(np.abs(g) > L):
+            return float("inf")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_max = np.where(dyn > 0, (L - g) / dyn, np.where(dyn < 0, (-L - g) / dyn, np.inf))
+        xm = float(np.min(x_max))
+        s = 0.0 if not np.isfinite(xm) else 1.0 / np.sqrt(xm)
+    return float(s)
+
+
+def time_scale(problem: PlanProblem, x: Array, dt: float = 0.001) -> Array:
     """Optimal uniform time scaling of candidate ``x`` along its own joint-space path.
 
-    Scaling every interval by ``s`` keeps the path (so its collisions) and maps the time to
-    ``s T`` and the jerk integral to ``J / s^5``: eq. 6.2 is least at
-    ``s* = ((1 - α) 5 J / (α N T))^(1/6)``. Velocity and acceleration need ``s >= r_v`` and
-    ``s >= sqrt(r_a)`` (their peak ratios); torque is checked and s raised by 5 % steps until
-    it holds. The scaled candidate replaces ``x`` only if it is no worse under feasibility first.
+    Scaling every interval by ``s`` keeps the path (so its collision verdict, which the
+    search decides on the path alone) and maps the time to ``s T`` and the jerk integral to
+    ``J / s^5``: eq. 6.2 is least at ``s* = ((1 - α) 5 J / (α N T))^(1/6)``. Velocity and
+    acceleration need ``s >= r_v`` and ``s >= sqrt(r_a)`` (their exact peak ratios), and
+    torque ``s >= s_tau`` (:func:`torque_scale`, exact on the 1 ms verification's samples),
+    so that the scaled plan passes that verification exactly, whatever α (α = 1: the
+    fastest uniform scaling of the path). A relative safety of 1e-7 absorbs rounding. The
+    scaled candidate replaces ``x`` unless the search's constraints call it more violated.
     """
     r = problem.evaluate(x[None])
     T, J = float(r["time"][0]), float(r["jerk"][0])
@@ -186,19 +228,21 @@ def time_scale(problem: PlanProblem, x: Array) -> Array:
     w = x[-n_w:]
     s_hi = float(np.min(problem.xu[-n_w:] / w))
     s_lo = float(np.max(problem.xl[-n_w:] / w))
-    scale = float(np.clip(max(s_opt, s_v, s_a), s_lo, s_hi))
-    best = x
-    for _ in range(20):
+    s_lim = max(s_v, s_a)
+    scale = float(np.clip(max(s_opt, s_lim), s_lo, s_hi))
+    for _ in range(3):  # the torque's scale is computed on the grid of the scale tried
         y = x.copy()
         y[-n_w:] = w * scale
-        ry = problem.evaluate(y[None])
-        cv_y, cv_x = _violation(ry["G"][0]), _violation(r["G"][0])
-        if ry["G"][0][4] <= 0 or scale >= s_hi:
-            if cv_y < cv_x or (cv_y == cv_x and ry["F"][0] <= r["F"][0]):
-                best = y
+        s_tau = torque_scale(problem, y, dt)
+        if s_tau <= 1.0 or not np.isfinite(s_tau):
             break
-        scale = min(scale * 1.05, s_hi)
-    return best
+        scale = float(np.clip(scale * s_tau * (1 + 1e-7), s_lo, s_hi))
+    y = x.copy()
+    y[-n_w:] = w * scale
+    ry = problem.evaluate(y[None])
+    # the search's torque samples are coarser than the verification's: a scale forced up
+    # by the exact torque bound is kept even where it looks worse to the search
+    return y if _violation(ry["G"][0]) <= _violation(r["G"][0]) else x
 
 
 def non_dominated(F: Array) -> Array:

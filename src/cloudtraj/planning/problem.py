@@ -110,7 +110,11 @@ class PlanProblem:
     profile : str, one of PROFILES
     n_via : int, via-points of the B-spline
     alpha : float in [0, 1], eq. 6.2's weight of time
-    dt : float, s — sample step of the torque, position and collision constraints
+    dt : float, s — sample step (in time) of the torque and position constraints
+    path_step : float, rad — the collision samples' spacing along the path, as the largest
+        joint displacement between them (see :meth:`path_counts`); they are placed by path
+        progress, not by time, and refined where a step exceeds its slack
+    refine_levels : int — levels of that refinement (0: none)
     lead : "wrist" | "flange" | "tcp"
     via_box : (2, 3) float, m — bounds of the via-points in the robot base frame
     w_bounds : (2,) float, s — bounds of each interval
@@ -142,11 +146,21 @@ class PlanProblem:
         collision: bool = True,
         cheap_first: bool = True,
         orientation: str = "slerp",
+        path_step: float = 0.02,
+        refine_levels: int = 1,
     ) -> None:
-        if not 0.0 <= alpha <= 1.0:
+        if not 0.0 <= alpha <= 1.0:  # False for NaN too
             raise InputError("alpha must lie in [0, 1]", field="alpha", value=alpha)
-        if not dt > 0:
-            raise InputError("dt must be > 0 s", field="dt", value=dt)
+        if not (dt > 0 and np.isfinite(dt)):
+            raise InputError("dt must be a finite number > 0 (s)", field="dt", value=dt)
+        if not (path_step > 0 and np.isfinite(path_step)):
+            raise InputError(
+                "path_step must be a finite number > 0 (rad)", field="path_step", value=path_step
+            )
+        if not 0 <= refine_levels <= 20:
+            raise InputError(
+                "refine_levels must lie in 0..20", field="refine_levels", value=refine_levels
+            )
         self.cell = cell
         self.robot = cell.robot
         self.q_start = np.asarray(q_start, dtype=float)
@@ -159,6 +173,8 @@ class PlanProblem:
         self.precise = precise
         self.collision = collision
         self.cheap_first = cheap_first
+        self.path_step = float(path_step)
+        self.refine_levels = int(refine_levels)
         if orientation not in ("joint", "slerp"):
             raise InputError("must be 'joint' or 'slerp'", field="orientation", value=orientation)
         self.orientation = orientation
@@ -316,11 +332,55 @@ class PlanProblem:
             todo = (G[:, 0] <= 0) & (G[:, 2] <= 0) & (G[:, 3] <= 0)
         G[:, 5] = 1.0
         if todo.any():
-            q_c = q if todo.all() else q[np.repeat(todo, K)]
+            sub = traj if todo.all() else traj[todo]
+            Kp = self.path_counts(d.q_via[todo])
+            qp = self._path_samples(sub, Kp)
             # (point distances only: the boxes of eq. 6.6 alone decide by another rule)
             ref = None if near is None or not self.precise else self._near_samples(near)
-            clear[todo], G[todo, 5] = self._collision(q_c, K[todo], ref)
+            clear[todo], G[todo, 5] = self._collision(qp, Kp, ref, sub)
         return {"F": F, "G": G, "time": time, "jerk": jerk, "clearance": clear}
+
+    def path_counts(self, q_via: Array) -> NDArray[np.int64]:
+        """Collision samples per candidate, from its geometric path alone: (C,) int.
+
+        ``1 + ceil(L / path_step)`` (at least 9, at most 4,001), where L (rad) is the sum
+        over the path's legs (start, via-points, goal) of the largest joint displacement.
+        It does not depend on the timing, so a candidate and the same path traversed at
+        another speed get the same samples (see :meth:`_collision`).
+
+        q_via : (C, p, n) float, rad
+        """
+        q_via = np.asarray(q_via, dtype=float)
+        C = len(q_via)
+        wp = np.concatenate(
+            [
+                np.broadcast_to(self.q_start, (C, 1, self.n)),
+                q_via,
+                np.broadcast_to(self.q_goal, (C, 1, self.n)),
+            ],
+            axis=1,
+        )
+        L = np.abs(np.diff(wp, axis=1)).max(axis=2).sum(axis=1)
+        return (1 + np.clip(np.ceil(L / self.path_step), 8, 4000)).astype(np.int64)
+
+    def _path_samples(self, traj: PiecewisePolynomial, Kp: NDArray[np.int64]) -> Array:
+        """Positions (sum Kp, n) of each candidate at ``Kp[c]`` evenly spaced fractions of
+        its motion (not times), stored one candidate after the other."""
+        offs = np.zeros(len(Kp) + 1, dtype=np.int64)
+        np.cumsum(Kp, out=offs[1:])
+        cand = np.repeat(np.arange(len(Kp), dtype=np.int64), Kp)
+        k = np.arange(int(offs[-1])) - offs[:-1][cand]
+        u = k / (Kp[cand] - 1.0)
+        return self._positions(traj, cand, u)
+
+    def _positions(self, traj: PiecewisePolynomial, cand: NDArray[np.int64], u: Array) -> Array:
+        from cloudtraj.planning._kernels import fraction_positions
+
+        coeffs = np.ascontiguousarray(traj.coeffs).reshape((-1,) + traj.coeffs.shape[-3:])
+        breaks = np.ascontiguousarray(traj.breaks).reshape(-1, traj.breaks.shape[-1])
+        q = np.empty((len(u), self.n))
+        fraction_positions(coeffs, breaks, cand, np.ascontiguousarray(u), q)
+        return q
 
     def _sweeps(
         self, q: Array, K: NDArray[np.int64]
@@ -351,7 +411,8 @@ class PlanProblem:
         if self._near is not None and self._near.key == key:
             return self._near
         d = self.decode(x[None])
-        K, _, q, _, _, _ = self._samples(d.traj)
+        K = self.path_counts(d.q_via)
+        q = self._path_samples(d.traj, K)
         poses, _, sw, _, _ = self._sweeps(q, K)
         model = self.cell.collision_model
         # below the exact band (margin + tolerance) a clearance under `top` is exact, and
@@ -367,10 +428,15 @@ class PlanProblem:
         return self._near
 
     def _collision(
-        self, q: Array, K: NDArray[np.int64], near: _Near | None = None
+        self,
+        q: Array,
+        K: NDArray[np.int64],
+        near: _Near | None = None,
+        traj: PiecewisePolynomial | None = None,
     ) -> tuple[Array, Array]:
-        """Swept clearance and violation (each (C,)) of C candidates whose samples q
-        (sum K, n) are stored one candidate after the other.
+        """Swept clearance and violation (each (C,)) of C candidates whose path samples q
+        (sum K, n; evenly spaced fractions of each motion, see :meth:`_path_samples`) are
+        stored one candidate after the other; ``traj`` (batch (C,)) are their trajectories.
 
         A sample is clear when every checked pair is at least ``margin + sw_p`` apart, with
         ``sw_p`` half the larger of the pair's relative displacements (``pair_steps``) to
@@ -381,6 +447,17 @@ class PlanProblem:
         proven clear without a check; otherwise each of them is checked with its own sweep.
         Only "at least the margin" is asked of the kernel, so a clear sample costs only the
         proof of it, and a colliding one stops at the first contact.
+
+        **The verdict belongs to the path, not the clock.** The samples are placed by path
+        progress (their count from the path's joint displacement, :meth:`path_counts`),
+        and a sample that fails only because its sweep exceeds its slack above the margin
+        is not a contact: the motion around it is subdivided (:meth:`_refine`) until every
+        pair's displacement to the neighbouring samples fits in its slack, up to
+        ``refine_levels`` halvings. A sample whose pair is closer than the margin even
+        without the sweep is a contact and is not refined. So the verdict of a candidate
+        and of the same path traversed at any other speed are the same, and a path is
+        called clear only if it is clear, chord by chord, at samples whose steps its
+        clearances cover.
 
         With a ``near`` candidate (its samples, sweeps ``sw'`` and lower bounds ``L`` of its
         swept clearances), each sample first tries a proof without a check against the
@@ -411,37 +488,197 @@ class PlanProblem:
             need = margin + np.max(delta + sw - near.sw[j], axis=1)
             open_ = near.low[j] < need
 
-        def check(idx: NDArray[np.int64], sweep: Array) -> Any:
-            return model.check(
-                poses,
-                self.precise,
-                exact=False,
-                at_least=margin,
-                sweep=sweep,
-                validate=False,
-                exact_boxes=False,
-                sweep_per_motion=True,
-                rows=idx,
-            )
-
         A = np.flatnonzero(anchor == np.arange(M))
         if not open_.all():  # only the anchors of samples left open
             wanted = np.zeros(M, dtype=bool)
             wanted[anchor[open_]] = True
             A = A[wanted[A]]
         redo = np.zeros(M, dtype=bool)
-        redo[A[check(A, swa).collision]] = True
+        redo[A[self._check(poses, A, swa).collision]] = True
         fine = np.flatnonzero(redo[anchor] & open_)
         eff = np.full(M, margin)
         hit = np.zeros(M)
+        refined = None
         if len(fine):
-            rep = check(fine, sw)
-            eff[fine] = np.minimum(rep.clearance_m, margin)
-            hit[fine] = rep.collision
+            rep = self._check(poses, fine, sw)
+            bad = fine[rep.collision]
+            c_bad = np.asarray(rep.clearance_m)[rep.collision]
+            eff[bad] = np.minimum(c_bad, margin)
+            hit[bad] = 1.0
+            if traj is not None and self.refine_levels and len(bad):
+                # a contact even without the sweep is final; the others may only need
+                # finer steps: their candidates' motions are subdivided around them
+                hard, _ = self._unswept(poses, bad, np.zeros(len(bad)))
+                cand = np.repeat(np.arange(len(K)), K)
+                soft = np.isin(cand[bad], cand[bad[~hard]])  # failures of refined candidates
+                if soft.any():
+                    sb = bad[soft]
+                    refined = self._refine(
+                        traj, cand[sb], sb - offs[cand[sb]], hard[soft], c_bad[soft], K, poses, sw
+                    )
         cmin = np.minimum.reduceat(eff, offs[:-1])
         frac = np.add.reduceat(hit, offs[:-1]) / K
+        if refined is not None:  # the refined candidates' verdicts replace their level-0 ones
+            cs, frac[cs], cmin[cs] = refined
         g = frac + (margin - cmin) / 0.05
         return cmin, np.where(frac > 0, np.maximum(g, 1e-3), g)
+
+    def _check(self, poses: Array, rows: NDArray[np.int64], sweep: Array) -> Any:
+        """The search's question to the kernel: is each row at least the margin plus its
+        per-motion ``sweep`` clear?"""
+        return self.cell.collision_model.check(
+            poses,
+            self.precise,
+            exact=False,
+            at_least=self.cell.collision_model.margin,
+            sweep=sweep,
+            validate=False,
+            exact_boxes=False,
+            sweep_per_motion=True,
+            rows=rows,
+        )
+
+    def _unswept(
+        self, poses: Array, rows: NDArray[np.int64], reach: Array
+    ) -> tuple[NDArray[np.bool_], Array]:
+        """Contact and clearance of ``rows`` without sweep: (len(rows),) bool and float, m.
+
+        The clearance is exact where it is below ``margin + reach`` (reach (len(rows),),
+        m, >= 0), and at least that elsewhere; for a contact it is only an upper bound."""
+        model = self.cell.collision_model
+        rep = model.check(
+            poses, self.precise, exact=False, at_least=model.margin + reach,
+            validate=False, exact_boxes=False, rows=rows,
+        )  # fmt: skip
+        return np.asarray(rep.collision), np.asarray(rep.clearance_m)
+
+    MAX_SPLIT = 8  # most pieces one interval is cut into at one level of refinement
+
+    def _refine(
+        self, traj: PiecewisePolynomial, cand: NDArray[np.int64], k: NDArray[np.int64],
+        hard: NDArray[np.bool_], c: Array, K: NDArray[np.int64], poses0: Array, sw0: Array,
+    ) -> tuple[NDArray[np.int64], Array, Array]:  # fmt: skip
+        """Subdivide motions around samples that failed their swept check.
+
+        ``cand`` (F,) and ``k`` (F,): the candidate (index in ``traj``'s batch) and the
+        sample (of that candidate's ``K[cand]`` evenly spaced ones) of each failure, ``hard``
+        (F,) whether it is a contact even without the sweep and ``c`` (F,) its swept
+        clearance, m;
+        ``poses0`` (sum K, B, 4, 4) and ``sw0`` (sum K, m): the level-0 body poses and the
+        sweeps the other samples were proven with.
+
+        Each level first measures each open sample's clearance without its sweep: a sample
+        closer than the margin is a contact and is final. Otherwise its slack s above the
+        margin tells how finely the intervals on both sides must be cut for the steps to
+        fit in it: an interval of step delta is cut into ``ceil(delta / (1.6 s))`` pieces
+        (at most ``MAX_SPLIT``; a sample that needs more counts as a contact). The new
+        samples, the open ones and every sample proven before whose sweep has grown are
+        then checked with their new sweeps, so that at the end each sample is proven with
+        its final neighbours. After ``refine_levels`` levels the samples still open count
+        as contacts.
+
+        Returns
+        -------
+        cs : (R,) int — the refined candidates
+        frac : (R,) float — the fraction of the candidate's samples in contact at the end
+        c_min : (R,) float, m — the least swept clearance among them, capped at the margin
+        """
+        robot, cell = self.robot, self.cell
+        model = cell.collision_model
+        margin = model.margin
+        cs, inv = np.unique(cand, return_inverse=True)
+        R = len(cs)
+        Kc = K[cs]
+        offs = np.zeros(R + 1, dtype=np.int64)
+        np.cumsum(Kc, out=offs[1:])
+        own = np.repeat(np.arange(R), Kc)
+        local = np.arange(int(offs[-1])) - offs[:-1][own]
+        u = local / (Kc[own] - 1.0)
+        start = np.zeros(len(K) + 1, dtype=np.int64)
+        np.cumsum(K, out=start[1:])
+        src = start[:-1][cs][own] + local
+        poses = poses0[src]
+        sw_ok = sw0[src]  # the sweep each proven sample was proven with
+        sw = sw_ok.copy()
+        status = np.ones(len(u), dtype=np.int8)  # 1 proven, 0 open, 2 contact
+        status[offs[:-1][inv] + k] = np.where(hard, 2, 0)
+        last = np.full(len(u), margin)  # the latest swept clearance of each failing sample
+        last[offs[:-1][inv] + k] = np.minimum(c, margin)
+        for _ in range(self.refine_levels):
+            op = np.flatnonzero(status == 0)
+            if not len(op):
+                break
+            # steps (max over motions) to the next sample of the same motion
+            nxt = np.zeros(len(u))
+            if len(u) > 1:
+                st = model.pair_steps(poses, validate=False, per_motion=True).max(
+                    axis=1, initial=0.0
+                )
+                nxt[:-1] = np.where(own[1:] == own[:-1], st, 0.0)
+            reach = 2.0 * sw[op].max(axis=1, initial=0.0)
+            hit, c0 = self._unswept(poses, op, reach)
+            last[op[hit]] = np.minimum(c0[hit], margin)
+            status[op[hit]] = 2
+            op, c0 = op[~hit], c0[~hit]
+            slack = np.maximum(c0 - margin, 0.0)
+            # pieces wanted for the interval on each side (its left end's index)
+            want = np.ones(len(u), dtype=np.int64)
+            left = op > 0
+            left &= own[np.maximum(op - 1, 0)] == own[op]
+            right = op < len(u) - 1
+            right &= own[np.minimum(op + 1, len(u) - 1)] == own[op]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                nl = np.ceil(nxt[np.maximum(op - 1, 0)] / (1.6 * slack))
+                nr = np.ceil(nxt[op] / (1.6 * slack))
+            nl = np.where(left, nl, 1.0)
+            nr = np.where(right, nr, 1.0)
+            over = (nl > self.MAX_SPLIT) | (nr > self.MAX_SPLIT) | ~np.isfinite(nl + nr)
+            status[op[over]] = 2
+            last[op[over]] = margin
+            keep = ~over
+            np.maximum.at(
+                want, op[keep & left] - 1, np.maximum(nl[keep & left], 2).astype(np.int64)
+            )
+            np.maximum.at(want, op[keep & right], np.maximum(nr[keep & right], 2).astype(np.int64))
+            cut = np.flatnonzero(want > 1)
+            if len(cut):
+                reps = want[cut] - 1
+                i = np.repeat(cut, reps)
+                j = np.arange(int(reps.sum())) - np.repeat(np.cumsum(reps) - reps, reps) + 1
+                u_new = u[i] + (u[i + 1] - u[i]) * (j / np.repeat(want[cut], reps))
+                o_new = own[i]
+                q_new = self._positions(traj, cs[o_new], u_new)
+                p_new = robot.link_frames(q_new, cell.base, which=cell.body_frames)
+                n_new = len(u_new)
+                own = np.concatenate([own, o_new])
+                u = np.concatenate([u, u_new])
+                poses = np.concatenate([poses, p_new])
+                status = np.concatenate([status, np.zeros(n_new, dtype=np.int8)])
+                sw_ok = np.concatenate([sw_ok, np.full((n_new, sw_ok.shape[1]), np.inf)])
+                last = np.concatenate([last, np.full(n_new, margin)])
+                order = np.lexsort((u, own))
+                own, u, poses, status = own[order], u[order], poses[order], status[order]
+                sw_ok, last = sw_ok[order], last[order]
+            steps = model.pair_steps(poses, validate=False, per_motion=True)  # (N - 1, m)
+            steps = np.where((own[1:] == own[:-1])[:, None], steps, 0.0)
+            sw = np.zeros(sw_ok.shape)
+            sw[1:] = 0.5 * steps
+            sw[:-1] = np.maximum(sw[:-1], 0.5 * steps)
+            grown = (status == 1) & np.any(sw > sw_ok, axis=1)
+            todo = np.flatnonzero((status == 0) | grown)
+            rep = self._check(poses, todo, sw)
+            col = np.asarray(rep.collision)
+            ok = todo[~col]
+            status[ok] = 1
+            sw_ok[ok] = sw[ok]
+            fail = todo[col]
+            status[fail] = 0
+            last[fail] = np.minimum(np.asarray(rep.clearance_m)[col], margin)
+        bad = status != 1
+        frac = np.bincount(own[bad], minlength=R) / np.bincount(own, minlength=R)
+        c_min = np.full(R, margin)
+        np.minimum.at(c_min, own[bad], last[bad])
+        return cs, frac, c_min
 
     def seeds(self) -> Array:
         """Structured starting candidates (k, n_var): ``extra_seeds`` first, then the
