@@ -170,13 +170,14 @@ def test_ctrl_c_returns_the_best_so_far(cell):
     assert res.generations == 3 and res.trajectory is not None
 
 
-def _m1_m2_problem(cell, profile, n_via, w_bounds):
-    """The M1 -> M2 problem with a fixed via-point box, for tests of the evaluator."""
+def _m1_m2_problem(cell, profile, n_via, w_bounds, start="M1", goal="M2"):
+    """The M1 -> M2 problem (or start -> goal) with a fixed via-point box, for tests of the
+    evaluator."""
     from cloudtraj.planning.problem import PlanProblem
 
     box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
     return PlanProblem(
-        cell, cell.station_q("M1"), cell.station_q("M2"), profile=profile, n_via=n_via,
+        cell, cell.station_q(start), cell.station_q(goal), profile=profile, n_via=n_via,
         alpha=0.5, dt=0.025, lead="wrist", via_box=box, w_bounds=w_bounds,
     )  # fmt: skip
 
@@ -390,55 +391,112 @@ def test_anchor_sweeps_against_a_loop():
             np.testing.assert_allclose(swa[e0 + a], want, rtol=1e-15, atol=0)
 
 
-def test_search_collision_verdict_against_brute_force(cell):
-    """The search's coarse-to-fine, swept collision verdict equals the rule it implements,
-    evaluated by brute force (KD-trees, every sample, every pair): clear iff every pair is
-    at least margin + sweep apart at every sample, the sweep being half the larger of the
-    pair's steps (pair_steps, itself tested against the points' true motion) to the
-    neighbouring samples."""
+def _brute_clearances(cell, poses):
+    """Per configuration and checked pair, the exact point distance (K, P) by KD-trees."""
     from scipy.spatial import cKDTree
 
-    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
-    P.dt = 0.05
     model = cell.collision_model
     n = cell.robot.n_joints
     clouds = [cell.link_clouds[k] if k <= n else cell.tool.cloud for k in cell.body_frames]
     obstacles = [m.cloud.points for m in cell.machines]
     obstacles.append(cell.link_clouds[0].transform(cell.base).points)
+    assert len(obstacles) == len(model.obstacle_names)
     trees = [cKDTree(o) for o in obstacles]
     body_trees = [cKDTree(c.points) for c in clouds]
-    no = len(obstacles)
+    out = np.empty((len(poses), len(model.checked_pairs)))
+    for p, (a_name, b_name) in enumerate(model.checked_pairs):
+        a = model.body_names.index(a_name)
+        for k in range(len(poses)):
+            W = clouds[a].points @ poses[k, a, :3, :3].T + poses[k, a, :3, 3]
+            if b_name in model.obstacle_names:
+                tree = trees[model.obstacle_names.index(b_name)]
+            else:  # self pair: the source in the target body's frame
+                b = model.body_names.index(b_name)
+                Tb = poses[k, b]
+                W = (W - Tb[:3, 3]) @ Tb[:3, :3]
+                tree = body_trees[b]
+            out[k, p] = tree.query(W)[0].min()
+    return out
+
+
+def test_search_collision_verdict_against_brute_force(cell):
+    """The search's collision verdict against brute force (KD-trees, every sample, every
+    pair), on the path samples it uses (evenly spaced fractions of the motion):
+
+    * a candidate whose every sample has every pair at least margin + sweep apart (the
+      sweep being half the larger of the pair's steps to the neighbouring samples) is
+      called clear;
+    * a candidate called clear is clear on a path sampled 8 times more finely;
+    * a candidate with a sample closer than the margin is called in contact.
+    """
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
+    P.path_step = 0.05
+    model = cell.collision_model
+    margin = cell.margin
     X = P.seeds()
     r = P.evaluate(X)
     d = P.decode(X)
-    margin = cell.margin
-    tested = np.isfinite(r["clearance"])  # the others failed a cheap constraint first
-    clear = np.flatnonzero(tested & (r["G"][:, 5] <= 0))[:3]
-    contact = np.flatnonzero(tested & (r["G"][:, 5] > 0))[:2]
-    for i in [*clear, *contact]:
+    tested = np.flatnonzero(np.isfinite(r["clearance"]))  # the others failed cheap limits
+    verdicts = {"rule": 0, "clear": 0, "contact": 0}
+    for i in tested[:8]:
         traj = d.traj[i]
-        K = int(np.ceil(float(traj.duration) / P.dt)) + 1
-        poses = cell.body_poses(traj.sample(np.linspace(0.0, float(traj.duration), K)).q)
+        T = float(traj.duration)
+        K = int(P.path_counts(d.q_via[i : i + 1])[0])
+        poses = cell.body_poses(traj.sample(np.linspace(0.0, 1.0, K) * T).q)
         steps = model.pair_steps(poses)
         zero = np.zeros((1, steps.shape[1]))
         sw = 0.5 * np.maximum(np.vstack([zero, steps]), np.vstack([steps, zero]))
-        ok = True
-        for p, (a_name, b_name) in enumerate(model.checked_pairs):
-            a = model.body_names.index(a_name)
-            for k in range(K):
-                W = clouds[a].points @ poses[k, a, :3, :3].T + poses[k, a, :3, 3]
-                if b_name in model.obstacle_names:
-                    tree = trees[model.obstacle_names.index(b_name)]
-                else:  # self pair: the source in the target body's frame
-                    b = model.body_names.index(b_name)
-                    Tb = poses[k, b]
-                    W = (W - Tb[:3, 3]) @ Tb[:3, :3]
-                    tree = body_trees[b]
-                dist = tree.query(W, distance_upper_bound=margin + sw[k, p] + 1e-9)[0].min()
-                ok &= bool(dist >= margin + sw[k, p])
-        assert ok == (r["G"][i, 5] <= 0), i
-    assert len(clear) >= 2 and len(contact) >= 1
-    assert no == len(model.obstacle_names)
+        dist = _brute_clearances(cell, poses)
+        called_clear = r["G"][i, 5] <= 0
+        if np.all(dist >= margin + sw):
+            assert called_clear, i
+            verdicts["rule"] += 1
+        if called_clear:
+            fine = cell.body_poses(traj.sample(np.linspace(0.0, 1.0, 8 * (K - 1) + 1) * T).q)
+            assert _brute_clearances(cell, fine).min() >= margin - 1e-9, i
+            verdicts["clear"] += 1
+        if dist.min() < margin:
+            assert not called_clear, i
+            verdicts["contact"] += 1
+    assert verdicts["clear"] >= 2 and verdicts["contact"] >= 1, verdicts
+
+
+@pytest.mark.parametrize("profile", ["quintic", "sextic-via", "bspline"])
+def test_collision_verdict_belongs_to_the_path(cell, profile):
+    """A candidate and the same path traversed 2x faster or slower (every interval scaled)
+    get the same collision verdict and clearance: samples sit at fractions of the motion."""
+    fr, to = ("M2", "M3") if profile == "quintic" else ("M1", "M2")
+    P = _m1_m2_problem(cell, profile, 4, (0.05, 40.0), start=fr, goal=to)
+    P.cheap_first = False  # the limits depend on the speed; the collision must not
+    X = P.seeds()
+    n_w = P.p + 1
+    r = P.evaluate(X)
+    verdicts = r["G"][:, 5] <= 0
+    for scale in (2.0, 0.5):
+        Y = X.copy()
+        Y[:, -n_w:] *= scale
+        ry = P.evaluate(Y)
+        np.testing.assert_array_equal(ry["G"][:, 5] <= 0, verdicts)
+        np.testing.assert_allclose(ry["clearance"], r["clearance"], rtol=0, atol=1e-9)
+    assert verdicts.any() and (profile == "quintic" or not verdicts.all())
+
+
+def test_fast_clear_line_is_called_clear(cell):
+    """M2 -> M3's straight joint-space line is clear by 26.5 mm (margin 20 mm). At the
+    default path step, neighbouring samples move more than that slack near M3: without
+    refinement the line is not proven clear; with it, the motion around those samples is
+    subdivided and the line is called clear, in 1 s as in 10 s (the old time-step rule
+    charged the fast line for its speed). Brute force on a dense sampling confirms it."""
+    P = _m1_m2_problem(cell, "quintic", 0, (0.05, 40.0), start="M2", goal="M3")
+    P.cheap_first = False  # 1 s is beyond the velocity limits: test the collision alone
+    X = np.array([[1.0], [10.0]])
+    P.refine_levels = 0
+    assert np.all(P.evaluate(X)["G"][:, 5] > 0)
+    P.refine_levels = 1
+    assert np.all(P.evaluate(X)["G"][:, 5] <= 0)
+    traj = P.decode(X[:1]).traj[0]
+    poses = cell.body_poses(traj.sample(np.linspace(0.0, 1.0, 400)).q)
+    assert _brute_clearances(cell, poses).min() > cell.margin
 
 
 @pytest.mark.parametrize("profile", ["quintic", "quintic-via", "sextic-via", "bspline"])
@@ -549,3 +607,34 @@ def test_shared_evaluation_survives_a_killed_child(cell):
     for r in (first, after):
         for key in ("F", "G"):
             np.testing.assert_array_equal(r[key], alone[key])
+
+
+def test_torque_scale_is_exact_on_the_verification_samples(cell):
+    """torque_scale's s against brute force: the candidate scaled by s meets the torque
+    limits on the 1 ms verification's own samples with equality (to 1e-6), and scaled by
+    0.999 s it does not: tau = g + d / s^2 is exact, not a search."""
+    from cloudtraj.planning.optimize import torque_scale
+    from cloudtraj.planning.verify import verify_profile
+
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.05, 40.0))
+    x = P.x0()
+    x[-2:] = [0.3, 0.3]  # far too fast: torque-limited
+    s = torque_scale(P, x, 0.001)
+    assert 1.0 < s < 10.0
+    ratios = []
+    for f in (1.0, 0.999):
+        y = x.copy()
+        y[-2:] *= s * f
+        ver, _ = verify_profile(cell, P.decode(y[None]).traj[0], 0.001)
+        ratios.append(float(ver.torque_ratio.max()))
+    assert abs(ratios[0] - 1.0) < 1e-6
+    assert ratios[1] > 1.0 + 1e-4
+
+
+def test_alpha_one_plan_is_feasible(cell):
+    """alpha = 1 (time alone): the final time scaling is exact against the 1 ms check, so
+    a plan the search calls feasible passes verification, at its limits."""
+    res = plan(cell, "M1", "M2", profile="sextic-via", alpha=1.0, seed=1, options=FAST)
+    assert res.feasible, res.message
+    peak = max(res.velocity_ratio.max(), res.acceleration_ratio.max(), res.torque_ratio.max())
+    assert 0.999 <= peak <= 1.0 + 1e-9

@@ -158,7 +158,7 @@ def plan(
     t_wall = time.perf_counter()
     if not (isinstance(alpha, int | float) and 0.0 <= alpha <= 1.0):  # False for NaN too
         raise InputError(
-            "must lie in [0, 1] (0: smoothest, 1: fastest)", field="alpha", value=alpha
+            "alpha must lie in [0, 1] (0: smoothest, 1: fastest)", field="alpha", value=alpha
         )
     n_via_for(profile, n_via)
     q0, s_name = _endpoint(cell, start, "start")
