@@ -98,13 +98,13 @@ def demo(
             )
         from rich.table import Table
 
-        from cloudtraj.report.casestudy import table_rows
+        from cloudtraj.report.casestudy import fmt_jerk, table_rows
 
         t = Table(title="Results (in the form of Tables 6.2/6.3)")
         for col in (
             "case",
             "α",
-            "jerk ×10³",
+            "jerk rad²/s⁵",
             "time s",
             "via-points (m)",
             "clearance m",
@@ -115,7 +115,7 @@ def demo(
             t.add_row(
                 r["case"],
                 "-" if r["alpha"] is None else f"{r['alpha']:.2f}",
-                f"{r['jerk_e3']:.4f}",
+                fmt_jerk(r["jerk_rad2_s5"]),
                 f"{r['execution_time_s']:.3f}",
                 r["via_points"],
                 f"{r['min_clearance_m']:.4f}",

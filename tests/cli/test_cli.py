@@ -64,11 +64,11 @@ def test_demo_tables_agree_with_json(demo_out):
     for row in rows:
         folder = "original" if row["alpha"] is None else f"{row['profile']}_a{row['alpha']}"
         plan = json.loads((demo_out / "cases" / folder / "plan.json").read_text())
-        assert plan["jerk_integral"] / 1e3 == pytest.approx(row["jerk_e3"], rel=1e-12)
+        assert plan["jerk_integral"] == pytest.approx(row["jerk_rad2_s5"], rel=1e-12)
         assert plan["execution_time_s"] == pytest.approx(row["execution_time_s"], rel=1e-12)
         assert plan["feasible"] == row["feasible"]
         assert f"{row['execution_time_s']:.3f}" in report
-        assert f"{row['jerk_e3']:.4f}" in report
+        assert f"{row['jerk_rad2_s5']:.3f}" in report
     orig = json.loads((demo_out / "cases" / "original" / "plan.json").read_text())
     assert orig["collision_free"] is False  # the chapter's Fig. 6.1b: the original collides
 

@@ -11,10 +11,10 @@ from PIL import Image
 
 from cloudtraj.errors import InputError
 from cloudtraj.report.figures import (
-    _non_dominated,
     _subsample,
     cloud_map,
     jerk_profiles,
+    non_dominated,
     pareto_front,
 )
 
@@ -127,8 +127,39 @@ def test_subsample_is_proportional_and_seeded() -> None:
 
 def test_non_dominated() -> None:
     front = np.array([[1.0, 5.0], [2.0, 3.0], [2.0, 4.0], [3.0, 3.0], [4.0, 1.0], [1.0, 6.0]])
-    nd = _non_dominated(front)
+    nd = front[non_dominated(front)]
     np.testing.assert_array_equal(nd, [[1.0, 5.0], [2.0, 3.0], [4.0, 1.0]])
+
+
+def _dominates(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.all(a <= b) and np.any(a < b))
+
+
+def test_non_dominated_against_brute_force(rng: np.random.Generator) -> None:
+    for _ in range(20):
+        pts = np.round(rng.uniform(0.0, 4.0, (40, 2)), 1)  # ties and duplicates happen
+        got = {tuple(p) for p in pts[non_dominated(pts)]}
+        want = {tuple(p) for p in pts if not any(_dominates(o, p) for o in pts)}
+        assert got == want
+
+
+def test_pareto_front_no_plotted_plan_dominates_the_front(tmp_path: Path) -> None:
+    # Regression: the alpha plans lay below the plotted "non-dominated" front.
+    t = np.linspace(2.0, 5.0, 30)
+    cands = np.c_[t, 40.0 / t**3]
+    marked = [("α=0.25", 3.0, 0.5), ("α=0.5", 2.5, 1.2), ("α=0.75", 4.9, 40.0 / 4.9**3 * 2)]
+    nd = pareto_front(tmp_path / "p.png", cands, marked)
+    plotted = np.vstack([cands, [[m[1], m[2]] for m in marked]])
+    for f in nd:
+        assert not any(_dominates(p, f) for p in plotted), f
+    # every plotted point not on the front is dominated by a front point
+    on = {tuple(f) for f in nd}
+    for p in plotted:
+        assert tuple(p) in on or any(_dominates(f, p) for f in nd), p
+    # the two good alpha plans are on the front, the poor one is not
+    assert (3.0, 0.5) in on and (2.5, 1.2) in on
+    assert (4.9, 40.0 / 4.9**3 * 2) not in on
+    _png(tmp_path / "p.png")
 
 
 # --------------------------------------------------------------------------- bad input

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import base64
-import html
 import json
 import logging
 from collections.abc import Callable
@@ -60,7 +59,7 @@ def table_rows(study: CaseStudy) -> list[dict[str, Any]]:
                 "case": LABEL[prof],
                 "profile": prof,
                 "alpha": a,
-                "jerk_e3": r.jerk_integral / 1e3,
+                "jerk_rad2_s5": r.jerk_integral,
                 "execution_time_s": r.execution_time_s,
                 "via_points": fmt_via(r.via_points_xyz),
                 "min_clearance_m": r.min_clearance_m,
@@ -71,16 +70,37 @@ def table_rows(study: CaseStudy) -> list[dict[str, Any]]:
     return rows
 
 
+#: Header of the results table: one unit per column, stated in the header.
+TABLE_HEADER = (
+    "Case",
+    "α",
+    "Jerk Σ∫q⃛² dt (rad²/s⁵)",
+    "Execution time (s)",
+    "Optimal via-points (wrist centre, m)",
+    "Min clearance (m)",
+    "Collision-free",
+    "Feasible",
+)
+
+
+def fmt_jerk(value: float) -> str:
+    """The jerk integral in rad²/s⁵, as the table prints it (3 decimals)."""
+    return f"{value:.3f}"
+
+
+def _cell(text: str) -> str:
+    """Text safe in a Markdown table cell: '|' escaped, no line breaks."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
 def markdown_table(rows: list[dict[str, Any]]) -> str:
-    head = (
-        "| Case | α | Jerk ×10³ (rad²/s⁵) | Execution time (s) | Optimal via-points "
-        "(wrist centre, m) | Min clearance (m) | Collision-free | Feasible |"
-    )
-    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    """The results table (Tables 6.2/6.3) as a GitHub-style Markdown table."""
+    lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + "---|" * len(TABLE_HEADER)]
     for r in rows:
         a = "-" if r["alpha"] is None else f"{r['alpha']:.2f}"
         lines.append(
-            f"| {r['case']} | {a} | {r['jerk_e3']:.4f} | {r['execution_time_s']:.3f} | "
+            f"| {_cell(r['case'])} | {a} | {fmt_jerk(r['jerk_rad2_s5'])} | "
+            f"{r['execution_time_s']:.3f} | "
             f"{r['via_points']} | {r['min_clearance_m']:.4f} | "
             f"{'yes' if r['collision_free'] else 'no'} | {'yes' if r['feasible'] else 'no'} |"
         )
@@ -321,9 +341,11 @@ def run_case_study(
     )
     if front.front is not None and len(front.front):
         files["pareto"] = "pareto_front.png"
+        # The front is recomputed over the candidates and the feasible alpha plans.
         marked = [
             (f"α={a}", cases[("bspline", a)].execution_time_s, cases[("bspline", a)].jerk_integral)
             for a in ALPHAS
+            if cases[("bspline", a)].feasible
         ]
         figures.pareto_front(
             out / files["pareto"],
@@ -347,9 +369,9 @@ def write_report(
         f"# cloudtraj case study: {cell.name}",
         "",
         "The chapter's M1 → M2 transfer (section 6.4) on the built-in cell, a reconstruction "
-        "of the chapter's cell (not its measured data). Jerk is Σ_j ∫ q⃛_j² dt; the via-points "
-        "are wrist-centre positions in the robot base frame. Every plan was checked at 1 ms "
-        "sampling with the precise collision phase.",
+        "of the chapter's cell (not its measured data). Jerk is Σ_j ∫ q⃛_j² dt in rad²/s⁵; "
+        "the via-points are wrist-centre positions in the robot base frame. Every plan was "
+        "checked at 1 ms sampling with the precise collision phase.",
         "",
         f"Run: {'--quick' if quick else 'full'}.",
         "",
@@ -362,7 +384,7 @@ def write_report(
         "| Comparison | Ours |",
         "|---|---|",
     ]
-    md += [f"| {k} | {v} |" for k, v in study.comparisons]
+    md += [f"| {_cell(k)} | {_cell(v)} |" for k, v in study.comparisons]
     md += ["", "## Figures", ""]
     caps = {
         "jerk": "Jerk profiles (Fig. 6.4/6.7)",
@@ -375,48 +397,42 @@ def write_report(
         if key in files:
             md += [f"### {cap}", "", f"![{cap}]({files[key]})", ""]
     md += [f"Interactive 3-D viewer: [{files['viewer']}]({files['viewer']})", ""]
-    atomic_write_text(out / "report.md", "\n".join(md))
-    # HTML with the PNGs embedded
-    body = []
-    for line in md:
-        if line.startswith("!["):
-            name = line[line.rindex("(") + 1 : -1]
-            data = base64.b64encode((out / name).read_bytes()).decode()
-            body.append(
-                f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}" '
-                'style="max-width:100%">'
-            )
-        elif line.startswith("|"):
-            body.append(line)
-        elif line.startswith("#"):
-            lvl = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{lvl}>{html.escape(line[lvl:].strip())}</h{lvl}>")
-        elif line.startswith("Interactive"):
-            body.append(f'<p><a href="{files["viewer"]}">Interactive 3-D viewer</a></p>')
-        elif line:
-            body.append(f"<p>{html.escape(line)}</p>")
-    out_html, table = [], []
-    for b in body + [""]:
-        if b.startswith("|"):
-            table.append(b)
-            continue
-        if table:
-            cells = [
-                [c.strip() for c in r.strip("|").split("|")]
-                for r in table
-                if not set(r) <= set("|- ")
-            ]
-            t = "<table border=1 cellspacing=0 cellpadding=4>"
-            t += "<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells[0]) + "</tr>"
-            for r in cells[1:]:
-                t += "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
-            out_html.append(t + "</table>")
-            table = []
-        out_html.append(b)
-    page = (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>cloudtraj case study</title>"
-        "</head><body style='font-family:sans-serif;max-width:1100px;margin:auto'>"
-        + "\n".join(out_html)
-        + "</body></html>"
+    text = "\n".join(md)
+    atomic_write_text(out / "report.md", text)
+    atomic_write_text(out / "report.html", render_html(text, out))
+
+
+_CSS = """
+body { font-family: sans-serif; max-width: 1200px; margin: auto; padding: 0 1em; }
+table { border-collapse: collapse; margin: 1em 0; }
+th, td { border: 1px solid #999; padding: 4px 8px; vertical-align: top; }
+th { background: #eee; }
+td { overflow-wrap: break-word; }
+img { max-width: 100%; }
+"""
+
+
+def render_html(markdown: str, base: Path) -> str:
+    """report.md as a self-contained HTML page (markdown-it-py, tables on).
+
+    Local PNG images are embedded as ``data:`` URIs read from ``base``; raw HTML in the
+    Markdown is escaped (``html=False``).
+    """
+    from markdown_it import MarkdownIt
+
+    md = MarkdownIt("commonmark", {"html": False}).enable("table")
+    tokens = md.parse(markdown)
+    for tok in tokens:
+        for child in tok.children or ():
+            if child.type == "image":
+                src = str(child.attrs.get("src", ""))
+                f = base / src
+                if src.endswith(".png") and f.is_file():
+                    data = base64.b64encode(f.read_bytes()).decode()
+                    child.attrs["src"] = f"data:image/png;base64,{data}"
+    body = md.renderer.render(tokens, md.options, {})
+    return (
+        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'>"
+        "<title>cloudtraj case study</title>"
+        f"<style>{_CSS}</style></head><body>\n{body}</body></html>\n"
     )
-    atomic_write_text(out / "report.html", page)

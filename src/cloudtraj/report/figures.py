@@ -25,7 +25,7 @@ from cloudtraj.errors import InputError
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-__all__ = ["jerk_profiles", "cloud_map", "pareto_front"]
+__all__ = ["jerk_profiles", "cloud_map", "pareto_front", "non_dominated"]
 
 log = logging.getLogger(__name__)
 
@@ -442,16 +442,31 @@ def cloud_map(
     _save_png(fig, path)
 
 
-def _non_dominated(front: FloatArray) -> FloatArray:
-    """The non-dominated points of ``front`` (both columns minimised), sorted by time."""
-    order = np.lexsort((front[:, 1], front[:, 0]))
+def non_dominated(points: ArrayLike) -> NDArray[np.intp]:
+    """Indices of the non-dominated rows of ``points`` (both columns minimised), by time.
+
+    A row is dominated when another row is no worse in both columns and better in one;
+    of exact duplicates one is kept.
+
+    Parameters
+    ----------
+    points : (M, 2) float
+        (execution time s, jerk integral rad²/s⁵) per candidate.
+
+    Returns
+    -------
+    (P,) int
+        Row indices of the front, sorted by increasing time (so by decreasing jerk).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
     best = np.inf
     keep = []
     for i in order:
-        if front[i, 1] < best:
-            keep.append(i)
-            best = front[i, 1]
-    return front[np.asarray(keep, dtype=np.intp)]
+        if pts[i, 1] < best:
+            keep.append(int(i))
+            best = pts[i, 1]
+    return np.asarray(keep, dtype=np.intp)
 
 
 def pareto_front(
@@ -460,8 +475,13 @@ def pareto_front(
     marked: Sequence[tuple[str, float, float]] = (),
     *,
     title: str | None = None,
-) -> None:
+) -> FloatArray:
     """Plot a time-jerk Pareto front: all points, the non-dominated staircase, marked points.
+
+    The front is recomputed from everything plotted: the non-dominated filter runs on the
+    union of ``front`` (every evaluated candidate given) and the ``marked`` plans, so no
+    plotted point can lie below the staircase. A marked plan on the front is one of its
+    points.
 
     Parameters
     ----------
@@ -474,6 +494,11 @@ def pareto_front(
         integral in rad²/s⁵.
     title : str, optional
         Axes title.
+
+    Returns
+    -------
+    (P, 2) float
+        The plotted front (time s, jerk rad²/s⁵), by increasing time.
 
     Notes
     -----
@@ -496,7 +521,8 @@ def pareto_front(
         tj = _array([item[1], item[2]], f"marked[{i}]", "(2,)", f"marked {label!r} (time, jerk)")
         marks.append((label, float(tj[0]), float(tj[1])))
 
-    nd = _non_dominated(pts)
+    union = np.concatenate([pts, np.array([[m[1], m[2]] for m in marks]).reshape(-1, 2)])
+    nd = union[non_dominated(union)]
     fig = _new_figure(7.0, 5.0)
     ax = fig.add_subplot()
     ax.scatter(pts[:, 0], pts[:, 1], s=12, c="0.6", label=f"candidates ({pts.shape[0]})")
@@ -534,3 +560,4 @@ def pareto_front(
     if title:
         ax.set_title(title)
     _save_png(fig, path)
+    return nd
