@@ -266,46 +266,166 @@ def check(
 
 @app.command()
 def export(
-    plan_json: Annotated[Path, typer.Argument(help="A plan.json written by 'cloudtraj plan'.")],
+    plan_json: Annotated[
+        list[Path],
+        typer.Argument(
+            help="One or more plan.json written by 'cloudtraj plan'; several make one "
+            "RAPID cycle (a procedure per leg, in order)."
+        ),
+    ],
     format: Annotated[str, typer.Option("--format", help="rapid | ros | csv")] = "rapid",
     out: Annotated[Path | None, typer.Option(help="Output file.")] = None,
+    cell: Annotated[
+        str | None,
+        typer.Option(
+            help="The plan's cell (YAML, or 'demo'): RAPID tool data and zones. "
+            "Default: the built-in cell when the plan was made on it."
+        ),
+    ] = None,
+    module: Annotated[str, typer.Option(help="RAPID module name.")] = "CloudtrajPlan",
+    proc: Annotated[
+        str, typer.Option(help="RAPID main procedure (a cycle's legs get their own).")
+    ] = "main",
+    tool: Annotated[
+        str | None, typer.Option(help="Name of the RAPID tooldata (default: t + tool name).")
+    ] = None,
+    zone: Annotated[
+        str,
+        typer.Option(help="'auto' (per target, within the tolerance), or a zone: fine, z1, ..."),
+    ] = "auto",
+    speed: Annotated[
+        str, typer.Option(help="RAPID speeddata of the timed moves (\\T sets the time).")
+    ] = "v1000",
+    tol_deg: Annotated[
+        float,
+        typer.Option(help="Joint tolerance of the RAPID targets and zones, degrees."),
+    ] = 0.1,
+    spacing: Annotated[
+        float | None, typer.Option(help="Largest time between two RAPID targets, s.")
+    ] = None,
+    dwell: Annotated[float, typer.Option(help="RAPID cycle: WaitTime after each leg, s.")] = 0.0,
 ) -> None:
     """Export a plan as an ABB RAPID module, a ROS JointTrajectory (YAML) or a CSV.
 
-    Example: [bold]cloudtraj export plan_out/plan.json --format rapid[/]
+    RAPID: the trajectory is resampled at 1 ms and reduced to the fewest joint targets
+    it needs so that joint-linear motion stays within --tol-deg; each MoveAbsJ carries
+    the planned time (\\T).
+
+    Example: [bold]cloudtraj export plan_out/plan.json --format rapid --module Cell1
+    --tol-deg 0.1[/]
     """
     console = _console()
 
     def body() -> None:
+        import json
+        import re
+
         from cloudtraj.errors import InputError
         from cloudtraj.report import export as ex
 
         if format not in ("rapid", "ros", "csv"):
             raise InputError("expected rapid, ros or csv", field="--format", value=format)
-        csv_path = plan_json.parent / "trajectory.csv"
-        if not plan_json.is_file():
-            raise InputError("file not found", file=str(plan_json))
-        import json
-
-        try:
-            meta = json.loads(plan_json.read_text())
-        except json.JSONDecodeError as exc:
-            raise InputError(f"not valid JSON: {exc}", file=str(plan_json)) from None
-        if not csv_path.is_file():
-            raise InputError("the plan's trajectory.csv is missing beside it", file=str(csv_path))
-        data = ex.read_trajectory_csv(csv_path)
-        t, q = data["t"], data["q"]
-        n = q.shape[1]
-        qd, qdd = data.get("qd"), data.get("qdd")
+        if format != "rapid" and len(plan_json) != 1:
+            raise InputError(
+                f"--format {format} takes one plan.json, got {len(plan_json)}",
+                field="PLAN_JSON",
+            )
+        plans = []
+        for pj in plan_json:
+            if not pj.is_file():
+                raise InputError("file not found", file=str(pj))
+            try:
+                meta = json.loads(pj.read_text())
+            except json.JSONDecodeError as exc:
+                raise InputError(f"not valid JSON: {exc}", file=str(pj)) from None
+            if not isinstance(meta, dict):
+                raise InputError("expected a JSON object", file=str(pj))
+            csv_path = pj.parent / "trajectory.csv"
+            if not csv_path.is_file():
+                raise InputError(
+                    "the plan's trajectory.csv is missing beside it", file=str(csv_path)
+                )
+            plans.append((pj, meta, ex.read_trajectory_csv(csv_path)))
+        pj0, meta0, data0 = plans[0]
         suffix = {"rapid": ".mod", "ros": ".yaml", "csv": ".csv"}[format]
-        dest = out or plan_json.with_name(f"plan_{format}{suffix}")
-        if format == "rapid":
-            ex.to_rapid(dest, t, q)
-        elif format == "ros":
-            ex.to_ros_yaml(dest, t, q, qd, qdd, joint_names=[f"joint_{i + 1}" for i in range(n)])
-        else:
-            ex.to_csv(dest, t, q, qd, qdd)
-        console.print(f"wrote {dest} ({meta.get('profile', '?')}, {t[-1]:.3f} s)")
+        dest = out or pj0.with_name(f"plan_{format}{suffix}")
+        t, q = data0["t"], data0["q"]
+        if format == "ros":
+            n = q.shape[1]
+            names = [f"joint_{i + 1}" for i in range(n)]
+            ex.to_ros_yaml(dest, t, q, data0.get("qd"), data0.get("qdd"), joint_names=names)
+            console.print(f"wrote {dest} ({meta0.get('profile', '?')}, {t[-1]:.3f} s)")
+            return
+        if format == "csv":
+            ex.to_csv(dest, t, q, data0.get("qd"), data0.get("qdd"))
+            console.print(f"wrote {dest} ({meta0.get('profile', '?')}, {t[-1]:.3f} s)")
+            return
+
+        opts = ex.RapidOptions(
+            module=module,
+            proc=proc,
+            tool=tool,
+            zone=zone,
+            speed=speed,
+            tol_deg=tol_deg,
+            spacing_s=spacing,
+            dwell_s=dwell,
+        )
+        flags = {"module": "--module", "proc": "--proc", "tool": "--tool", "zone": "--zone"}
+        flags |= {"speed": "--speed", "tol_deg": "--tol-deg", "spacing_s": "--spacing"}
+        flags |= {"dwell_s": "--dwell"}
+        try:
+            opts.check()
+        except InputError as exc:
+            flag = flags.get(exc.field or "", exc.field)
+            raise InputError(exc.reason, field=flag, value=exc.value) from None
+        if cell is None:
+            from importlib import resources
+
+            import yaml
+
+            ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
+            demo_name = str(yaml.safe_load(ref.read_text(encoding="utf-8"))["name"])
+            made_on = {str(m.get("cell", "")) for _, m, _ in plans}
+            if made_on != {demo_name}:
+                other = sorted(made_on - {demo_name})[0]
+                raise InputError(
+                    f"the plan was made on cell {other!r}: give its YAML with --cell "
+                    "(tool data and zones come from it)",
+                    field="--cell",
+                )
+        c = _cell(cell or "demo")
+        legs = []
+        used: set[str] = set()
+        for k, (_, meta, data) in enumerate(plans):
+            tt, qq = ex.resample(data["t"], data["q"], data.get("qd"), data.get("qdd"))
+            if len(plans) == 1:
+                name = proc
+            else:
+                raw = f"{meta.get('start', 'leg')}_to_{meta.get('goal', k + 1)}"
+                name = re.sub(r"[^A-Za-z0-9_]", "_", raw)
+                if not name[:1].isalpha():
+                    name = "leg_" + name
+                name = name[:28]
+                while name.lower() in used:
+                    name = f"{name[:26]}_{k + 1}"
+            used.add(name.lower())
+            legs.append(ex.RapidLeg(name, tt, qq))
+        res = ex.to_rapid_cycle(
+            dest,
+            legs,
+            options=opts,
+            tool=c.tool,
+            tcp_fk=c.tcp_positions,
+            main=len(plans) > 1,
+        )
+        n_fine = sum(z.count("fine") - 1 for z in res.zones)
+        console.print(
+            f"wrote {dest}: {len(legs)} leg(s), {res.n_targets} targets from "
+            f"{sum(res.samples)} samples at 1 ms, largest joint-linear deviation "
+            f"{max(res.max_deviation_deg):.4f} deg (tolerance {tol_deg:g} deg), "
+            f"{n_fine} intermediate fine point(s)"
+        )
 
     _run(body)
 
