@@ -107,3 +107,65 @@ def test_report_renders_in_headless_chromium(
     # the page does not scroll sideways at 1200 px
     assert page.eval("document.documentElement.scrollWidth <= window.innerWidth")
     assert page.errors() == []
+
+
+class _Cloud:
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = points
+
+    def transform(self, T: np.ndarray) -> _Cloud:
+        return _Cloud(self.points @ T[:3, :3].T + T[:3, 3])
+
+
+def _fake_cell(rng: np.random.Generator) -> SimpleNamespace:
+    """One machine (a slab) and a 'robot' (a blob) that slides along x with q[0]."""
+    slab = rng.uniform([0.0, -0.5, 0.0], [1.0, 0.5, 0.4], (3000, 3))
+    blob = rng.normal(0.0, 0.05, (800, 3)) + [0.0, 0.0, 0.9]
+
+    def link_frames(q: np.ndarray, base: np.ndarray) -> np.ndarray:
+        F = np.tile(np.eye(4), (2, 1, 1))
+        F[:, 0, 3] = q[0]
+        F[:, 2, 3] = -0.3 * np.sin(q[0] * 3.0)  # dips towards the slab on the way
+        return F
+
+    return SimpleNamespace(
+        machines=[SimpleNamespace(name="slab", cloud=_Cloud(slab))],
+        robot=SimpleNamespace(link_frames=link_frames),
+        base=np.eye(4),
+        link_clouds=[_Cloud(blob)],
+        tool=SimpleNamespace(name="tool", cloud=None),
+    )
+
+
+def test_closest_approach_against_brute_force(rng: np.random.Generator) -> None:
+    from scipy.spatial.distance import cdist
+
+    from cloudtraj.report.casestudy import closest_approach
+
+    cell = _fake_cell(rng)
+
+    class Traj:
+        duration = 2.0
+
+        def sample(self, t: Any) -> SimpleNamespace:
+            t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+            q = np.zeros((len(t), 6))
+            q[:, 0] = -0.5 + t  # x from -0.5 to 1.5 m
+            return SimpleNamespace(q=q)
+
+    res = SimpleNamespace(trajectory=Traj())
+    t, d, pts = closest_approach(cell, res)
+    # brute force: every 5 ms, every pair of points
+    slab = cell.machines[0].cloud.points
+    best = (np.inf, 0.0)
+    for tk in np.arange(0.0, 2.0001, 0.005):
+        q = res.trajectory.sample(tk).q[0]
+        F = cell.robot.link_frames(q, cell.base)[0]
+        blob = cell.link_clouds[0].transform(F).points
+        dk = cdist(blob, slab).min()
+        if dk < best[0]:
+            best = (dk, tk)
+    assert d == pytest.approx(best[0], abs=2e-3)
+    assert np.linalg.norm(pts[0] - pts[1]) == pytest.approx(d, rel=1e-9)
+    assert any(np.allclose(pts[1], p) for p in slab)  # a point of the machine
+    assert abs(t - best[1]) < 0.06

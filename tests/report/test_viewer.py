@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from cloudtraj.errors import InputError
-from cloudtraj.report.viewer import DIV_ID, write_viewer
+from cloudtraj.report.viewer import DIV_ID, PLAN_NAME_ID, PLAN_SELECT_ID, write_viewer
 
 # --------------------------------------------------------------------------- synthetic scene
 
@@ -170,7 +170,7 @@ def test_viewer_renders_in_headless_chromium(
     write_viewer(out, **scene)
     page = open_page(out)
     rendered = page.wait_for("document.body && document.body.getAttribute('data-rendered')")
-    n_traces = len(scene["clouds"]) + len(scene["trajectories"]) + 1
+    n_traces = len(scene["clouds"]) + len(scene["trajectories"]) + 2  # + labels, robot
     assert rendered == str(n_traces)
     n_frames = len(scene["animation"]["times"])
     assert page.eval("document.body.getAttribute('data-frames')") == str(n_frames)
@@ -213,3 +213,126 @@ def test_viewer_renders_in_headless_chromium(
     time.sleep(0.5)  # let late errors arrive
     page.eval("1")
     assert page.errors() == []
+
+
+def _two_plans(scene: dict[str, Any]) -> dict[str, Any]:
+    anim = scene["animation"]
+    poses_b = anim["poses"].copy()[:7]
+    poses_b[:, :, :3, 3] += [0.5, -0.3, 0.2]
+    return {
+        "bodies": anim["bodies"],
+        "plans": [
+            {
+                "name": "quintic α=0.75",
+                "poses": anim["poses"],
+                "times": anim["times"],
+                "closest": {"distance": 0.031, "points": [[1.0, -0.5, 1.0], [1.0, -0.5, 1.031]]},
+            },
+            {
+                "name": "B-spline α=0.75",
+                "poses": poses_b,
+                "times": np.linspace(0.0, 1.2, 7),
+                "closest": {"distance": 0.047, "points": [[0.0, 1.0, 0.9], [0.0, 1.047, 0.9]]},
+            },
+        ],
+        "active": 0,
+    }
+
+
+def test_viewer_plan_selector_labels_and_marks(
+    tmp_path: Path, rng: np.random.Generator, open_page: Callable[[Path], Any]
+) -> None:
+    scene = _scene(rng)
+    scene["animation"] = _two_plans(scene)
+    marks = [
+        ("stations", "M1", [1.5, -0.5, 1.6]),
+        ("stations", "M2", [-0.5, 1.5, 1.2]),
+        ("approach points", "M1 approach", [1.5, -0.5, 1.65]),
+    ]
+    out = tmp_path / "viewer.html"
+    write_viewer(
+        out,
+        **scene,
+        marks=marks,
+        camera_focus=[[0.0, 0.0, 0.0], [1.5, -0.5, 1.6], [-0.5, 1.5, 1.2]],
+    )
+    page = open_page(out)
+    page.wait_for("document.body && document.body.getAttribute('data-rendered')")
+    # the selector lists the plans, the first is shown and named on screen
+    options = page.eval(
+        f"Array.from(document.getElementById('{PLAN_SELECT_ID}').options).map(o => o.text)"
+    )
+    assert options == ["quintic α=0.75", "B-spline α=0.75"]
+    assert page.eval(f"document.getElementById('{PLAN_NAME_ID}').textContent") == options[0]
+    assert page.eval("document.body.getAttribute('data-plan')") == options[0]
+    assert page.eval("document.body.getAttribute('data-frames')") == "10"
+    title = f"document.getElementById('{DIV_ID}')._fullLayout.title.text"
+    assert page.eval(title).endswith("animated: quintic α=0.75")
+    # machines labelled in 3-D, each in its cloud's colour; stations and approach marked
+    traces = page.eval(
+        f"""document.getElementById('{DIV_ID}').data.map(t => [t.name, t.mode,
+            Array.from(t.text || []), t.marker ? t.marker.color : null])"""
+    )
+    by_name = {t[0]: t for t in traces}
+    assert by_name["labels"][1] == "text" and by_name["labels"][2] == ["press", "conveyor"]
+    label_colors = page.eval(
+        f"document.getElementById('{DIV_ID}').data.find(t => t.name === 'labels').textfont.color"
+    )
+    assert label_colors == [by_name["press"][3], by_name["conveyor"][3]]
+    assert by_name["press"][3] != by_name["conveyor"][3]
+    assert by_name["stations"][2] == ["M1", "M2"]
+    assert by_name["approach points"][2] == ["M1 approach"]
+    assert by_name["closest approach"][2] == ["", "closest approach 31 mm"]
+    # switch to the second plan: name, title, slider, robot pose and closest approach follow
+    page.eval(
+        f"""(() => {{ const s = document.getElementById('{PLAN_SELECT_ID}');
+            s.value = '1'; s.dispatchEvent(new Event('change')); }})()"""
+    )
+    page.wait_for(
+        "document.body.getAttribute('data-plan') === 'B-spline α=0.75' ? 1 : null", timeout=30
+    )
+    assert page.eval(f"document.getElementById('{PLAN_NAME_ID}').textContent") == options[1]
+    assert page.eval(title).endswith("animated: B-spline α=0.75")
+    assert page.eval("document.body.getAttribute('data-frames')") == "7"
+    n_steps = f"document.getElementById('{DIV_ID}')._fullLayout.sliders[0].steps.length"
+    assert page.eval(n_steps) == 7
+    closest = page.eval(
+        f"""(() => {{ const t = document.getElementById('{DIV_ID}').data.find(
+            t => t.name === 'closest approach'); return [Array.from(t.text), Array.from(t.y)];
+        }})()"""
+    )
+    assert closest == [["", "closest approach 47 mm"], [1.0, 1.047]]
+    drawn = page.eval(
+        f"""(() => {{ const gd = document.getElementById('{DIV_ID}');
+            const tr = gd._fullData.find(t => t.name === 'robot');
+            return [Array.from(tr.x), Array.from(tr.y), Array.from(tr.z)]; }})()"""
+    )
+    got = np.array(drawn).T
+    plan_b = scene["animation"]["plans"][1]
+    body0 = scene["animation"]["bodies"][0][1]
+    pose = plan_b["poses"][0, 0]
+    world = body0 @ pose[:3, :3].T + pose[:3, 3]
+    d = np.linalg.norm(got[:300, None, :] - world[None, :, :], axis=-1).min(axis=1)
+    assert d.max() < 1e-5
+    time.sleep(0.3)
+    assert page.errors() == []
+
+
+def test_viewer_bad_plans(tmp_path: Path, rng: np.random.Generator) -> None:
+    scene = _scene(rng)
+    two = _two_plans(scene)
+    two["active"] = 2
+    with pytest.raises(InputError, match=r"field 'animation\.active': must be a plan index"):
+        write_viewer(tmp_path / "v.html", clouds=scene["clouds"], trajectories=[], animation=two)
+    two = _two_plans(scene)
+    two["plans"][1]["closest"] = {"distance": 0.1, "points": [[0.0, 0.0, 0.0]]}
+    with pytest.raises(InputError, match=r"animation\.plans\[1\]\.closest\.points"):
+        write_viewer(tmp_path / "v.html", clouds=scene["clouds"], trajectories=[], animation=two)
+    with pytest.raises(InputError, match=r"field 'marks\[0\]\.xyz'"):
+        write_viewer(
+            tmp_path / "v.html",
+            clouds=scene["clouds"],
+            trajectories=[],
+            marks=[("s", "M1", [1, 2])],
+        )
+    assert not (tmp_path / "v.html").exists()

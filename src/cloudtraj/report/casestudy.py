@@ -175,16 +175,74 @@ def comparisons(study: CaseStudy, alpha: float = 0.5) -> list[tuple[str, str]]:
     return out
 
 
+#: Colours of the machines (muted, one each, cycling), of the paths (saturated) and of the
+#: robot and its tool (orange, which no path and no machine uses).
+MACHINE_COLORS = ("#9e9e9e", "#c9b27c", "#8fb3c9", "#c99a9a", "#9dc49d", "#b7a3cc")
+PATH_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "#000080", "#006400")
+ROBOT_COLOR = "#ff7f0e"
+TOOL_COLOR = "#b35806"
+
+
+def machine_color(k: int) -> str:
+    """The colour of the k-th machine of a cell."""
+    return MACHINE_COLORS[k % len(MACHINE_COLORS)]
+
+
 def scene_clouds(cell: Any, q: np.ndarray) -> list[tuple[str, np.ndarray, str]]:
     """Machines, the robot's base and links and the tool at configuration q, in the cell frame."""
-    out = [(m.name, m.cloud.points, "0.55") for m in cell.machines]
+    out = [(m.name, m.cloud.points, machine_color(k)) for k, m in enumerate(cell.machines)]
     F = cell.robot.link_frames(q, cell.base)
     robot = [cl.transform(F[k]).points for k, cl in enumerate(cell.link_clouds) if cl is not None]
     if robot:
-        out.append(("robot", np.concatenate(robot), "tab:orange"))
+        out.append(("robot", np.concatenate(robot), ROBOT_COLOR))
     if cell.tool.cloud is not None:
-        out.append((cell.tool.name, cell.tool.cloud.transform(F[-1]).points, "tab:purple"))
+        out.append((cell.tool.name, cell.tool.cloud.transform(F[-1]).points, TOOL_COLOR))
     return out
+
+
+def closest_approach(cell: Any, res: Any, dt: float = 0.05) -> tuple[float, float, np.ndarray]:
+    """The closest approach of the robot and tool to the machines along a plan.
+
+    Brute force on the drawn clouds with a KD-tree of the machine points: every ``dt`` s
+    with every 8th robot/tool point, then every ``dt / 5`` s within ``dt`` of the closest
+    frame with all of them. Each query only looks below the best distance so far (plus
+    a margin for the coarse pass), which keeps it fast.
+
+    Returns
+    -------
+    t : float, s
+    distance : float, m
+        Between the two closest points of the sampled clouds.
+    points : (2, 3) float, m, cell frame
+        The robot/tool point and the machine point.
+    """
+    from scipy.spatial import cKDTree
+
+    machines = np.concatenate([m.cloud.points for m in cell.machines])
+    tree = cKDTree(machines)
+    n_machines = len(cell.machines)
+    T = float(res.trajectory.duration)
+
+    def moving(q: np.ndarray) -> np.ndarray:
+        # scene_clouds lists the machines first, then the robot and the tool
+        return np.concatenate([p for _, p, _ in scene_clouds(cell, q)[n_machines:]])
+
+    def scan(times: np.ndarray, step: int, slack: float, best: float) -> tuple[float, float, Any]:
+        out: tuple[float, float, Any] = (best, 0.0, None)
+        for tk, qk in zip(times, res.trajectory.sample(times).q, strict=True):
+            pts = moving(qk)[::step]
+            bound = out[0] + slack
+            d, idx = tree.query(pts, distance_upper_bound=bound if np.isfinite(bound) else np.inf)
+            j = int(np.argmin(d))
+            if d[j] < out[0] or out[2] is None and np.isfinite(d[j]):
+                out = (float(d[j]), float(tk), np.stack([pts[j], machines[idx[j]]]))
+        return out
+
+    coarse = scan(np.linspace(0.0, T, max(2, int(np.ceil(T / dt)) + 1)), 8, 0.0, np.inf)
+    t0 = coarse[1]
+    fine = scan(np.clip(np.linspace(t0 - dt, t0 + dt, 11), 0.0, T), 1, 0.1, coarse[0])
+    d, t, pts = fine if fine[2] is not None else coarse
+    return t, d, pts
 
 
 def lead_path(cell: Any, res: Any, dt: float = 0.02) -> np.ndarray:
@@ -212,9 +270,9 @@ def plan_figures(
     figures.jerk_profiles(out / files["jerk"], cases, title="Jerk per joint")
     q0 = named[0][1].trajectory.sample(np.array([0.0])).q[0]
     clouds = scene_clouds(cell, q0)
-    palette = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:brown", "tab:pink"]
     paths = [
-        (label, lead_path(cell, r), palette[i % len(palette)]) for i, (label, r) in enumerate(named)
+        (label, lead_path(cell, r), PATH_COLORS[i % len(PATH_COLORS)])
+        for i, (label, r) in enumerate(named)
     ]
     vias = [
         (
@@ -234,26 +292,38 @@ def plan_figures(
             view=view,
             title=f"Point-cloud map ({'top' if view == 'top' else 'isometric'} view)",
         )
-    best = named[-1][1]
-    T = float(best.trajectory.duration)
-    tt = np.linspace(0, T, 41)
-    qq = best.trajectory.sample(tt).q
     bodies = []
     for k, cl in enumerate(cell.link_clouds):
         if cl is not None and k > 0:
-            bodies.append((cell.robot.link_names[k], cl.points, "orange"))
+            bodies.append((cell.robot.link_names[k], cl.points, ROBOT_COLOR))
     if cell.tool.cloud is not None:
-        bodies.append((cell.tool.name, cell.tool.cloud.points, "purple"))
-    poses = cell.body_poses(qq)
-    static = [(m.name, m.cloud.points, "gray") for m in cell.machines]
+        bodies.append((cell.tool.name, cell.tool.cloud.points, TOOL_COLOR))
+    plans = []
+    for label, r in named:
+        T = float(r.trajectory.duration)
+        tt = np.linspace(0, T, 31 if len(named) > 1 else 41)
+        _, dist, pts = closest_approach(cell, r)
+        plans.append(
+            {
+                "name": label,
+                "poses": cell.body_poses(r.trajectory.sample(tt).q),
+                "times": tt,
+                "closest": {"distance": dist, "points": pts},
+            }
+        )
+    static = [(m.name, m.cloud.points, machine_color(k)) for k, m in enumerate(cell.machines)]
     if cell.link_clouds[0] is not None:
-        static.append(("robot base", cell.link_clouds[0].transform(cell.base).points, "orange"))
+        static.append(("robot base", cell.link_clouds[0].transform(cell.base).points, ROBOT_COLOR))
+    marks = [("stations (planned TCP)", name, st.tcp[:3, 3]) for name, st in cell.stations.items()]
+    focus = np.vstack([cell.base[:3, 3]] + [st.tcp[:3, 3] for st in cell.stations.values()])
     files["viewer"] = f"{prefix}viewer.html"
     write_viewer(
         out / files["viewer"],
         clouds=static,
         trajectories=[(label, p, c) for label, p, c in paths],
-        animation={"bodies": bodies, "poses": poses, "times": tt},
+        animation={"bodies": bodies, "plans": plans, "active": len(plans) - 1},
+        marks=marks,
+        camera_focus=focus,
         title=f"cloudtraj: {cell.name}",
     )
     return files

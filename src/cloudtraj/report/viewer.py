@@ -14,9 +14,12 @@ plotly is imported inside :func:`write_viewer` so that ``import cloudtraj`` stay
 from __future__ import annotations
 
 import html
+import json
 import logging
 import os
+import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,12 +31,14 @@ from cloudtraj.report.figures import (
     Color,
     _array,
     _check_path,
+    _entries,
+    _label,
     _point_sets,
     _positive_int,
     _subsample,
 )
 
-__all__ = ["write_viewer", "DIV_ID"]
+__all__ = ["write_viewer", "DIV_ID", "PLAN_SELECT_ID", "PLAN_NAME_ID"]
 
 log = logging.getLogger(__name__)
 
@@ -41,58 +46,95 @@ FloatArray = NDArray[np.float64]
 
 #: id of the plot's ``<div>`` (fixed, so the same input gives the same file).
 DIV_ID = "cloudtraj-viewer"
+#: id of the ``<select>`` that picks the animated plan, and of the plan's name on screen.
+PLAN_SELECT_ID = "cloudtraj-plan"
+PLAN_NAME_ID = "cloudtraj-plan-name"
+
+# Marker symbols and colours of the mark groups (stations, approach points, ...).
+_MARK_SYMBOLS = ("diamond", "circle", "square", "cross", "x")
+_MARK_COLORS = ("#000000", "#555555", "#1a1a80", "#6b3d00", "#004d40")
+# Colour of the closest-approach segment.
+_CLOSEST_COLOR = "#e7298a"
 
 # Tolerance on the rigid-transform check of animation poses.
 _POSE_TOL = 1e-4
 
 _POST_SCRIPT = """
 var gd = document.getElementById('{plot_id}');
+var info = {info};
+var current = info.active;
 function cloudtrajMark() {
     var n = String((gd.data || []).length);
-    var nf = String(((gd._transitionData || {})._frames || []).length);
+    var nf = info.plans.length ? String(info.plans[current].frames.length)
+        : String(((gd._transitionData || {})._frames || []).length);
     var gl = document.querySelector('#{plot_id} .gl-container canvas') ? '1' : '0';
     document.body.setAttribute('data-rendered', n);
     document.body.setAttribute('data-frames', nf);
     document.body.setAttribute('data-webgl', gl);
+    document.body.setAttribute('data-plans', String(info.plans.length));
+    if (info.plans.length) {
+        document.body.setAttribute('data-plan', info.plans[current].name);
+    }
+}
+function cloudtrajSelect(k) {
+    current = k;
+    var p = info.plans[k];
+    var still = {mode: 'immediate', frame: {duration: 0, redraw: true},
+                 transition: {duration: 0}};
+    var steps = p.frames.map(function (f, i) {
+        return {label: p.times[i], method: 'animate', args: [[f], still]};
+    });
+    var play = {mode: 'immediate', fromcurrent: true,
+                frame: {duration: p.dt_ms, redraw: true}, transition: {duration: 0}};
+    var lay = {'sliders[0].steps': steps, 'sliders[0].active': 0,
+               'updatemenus[0].buttons[0].args': [p.frames, play],
+               'title.text': info.title + ' \u00b7 animated: ' + p.name};
+    var label = document.getElementById('cloudtraj-plan-name');
+    if (label) { label.textContent = p.name; }
+    return Plotly.relayout(gd, lay).then(function () {
+        if (info.closest >= 0) {
+            var c = p.closest || {x: [], y: [], z: [], text: []};
+            return Plotly.restyle(gd, {x: [c.x], y: [c.y], z: [c.z], text: [c.text]},
+                                  [info.closest]);
+        }
+    }).then(function () {
+        return Plotly.animate(gd, [p.frames[0]], still);
+    }).then(cloudtrajMark);
+}
+var sel = document.getElementById('cloudtraj-plan');
+if (sel) {
+    sel.addEventListener('change', function () { cloudtrajSelect(Number(sel.value)); });
 }
 cloudtrajMark();
 gd.on('plotly_afterplot', cloudtrajMark);
 """
 
 
-def _check_animation(
-    animation: Any, max_body_points: int
-) -> tuple[list[tuple[str, FloatArray, str | None]], FloatArray, FloatArray]:
-    """Validate the animation dict; return (bodies subsampled, poses (F, B, 4, 4), times)."""
-    if not isinstance(animation, Mapping):
-        raise InputError(
-            "must be a dict with keys 'bodies', 'poses', 'times'",
-            field="animation",
-            value=type(animation).__name__,
-        )
-    missing = [k for k in ("bodies", "poses", "times") if k not in animation]
-    if missing:
-        raise InputError(f"missing key(s) {missing}", field="animation")
-    extra = sorted(set(animation) - {"bodies", "poses", "times"})
-    if extra:
-        raise InputError(f"unknown key(s) {extra}", field="animation")
-    bodies = _point_sets(animation["bodies"], "animation.bodies", "body", min_points=1)
-    if not bodies:
-        raise InputError("needs at least one body", field="animation.bodies")
-    poses = _array(animation["poses"], "animation.poses", "(F, B, 4, 4)")
-    times = _array(animation["times"], "animation.times", "(F,)")
+@dataclass(frozen=True)
+class _Plan:
+    name: str
+    poses: FloatArray  # (F, B, 4, 4)
+    times: FloatArray  # (F,)
+    closest: tuple[float, FloatArray] | None  # (distance m, points (2, 3) m)
+
+
+def _check_poses(
+    poses_in: Any, times_in: Any, field: str, bodies: Sequence[tuple[str, FloatArray, Any]]
+) -> tuple[FloatArray, FloatArray]:
+    poses = _array(poses_in, f"{field}.poses", "(F, B, 4, 4)")
+    times = _array(times_in, f"{field}.times", "(F,)")
     n_frames, n_bodies = poses.shape[:2]
     if n_frames == 0:
-        raise InputError("needs at least one frame", field="animation.poses")
+        raise InputError("needs at least one frame", field=f"{field}.poses")
     if n_bodies != len(bodies):
         raise InputError(
             f"has {n_bodies} bodies on axis 1 but animation.bodies has {len(bodies)}",
-            field="animation.poses",
+            field=f"{field}.poses",
         )
     if times.shape[0] != n_frames:
         raise InputError(
-            f"has {times.shape[0]} times but animation.poses has {n_frames} frames",
-            field="animation.times",
+            f"has {times.shape[0]} times but {field}.poses has {n_frames} frames",
+            field=f"{field}.times",
         )
     steps = np.diff(times)
     if np.any(steps <= 0):
@@ -100,7 +142,7 @@ def _check_animation(
         raise InputError(
             f"must be strictly increasing (times[{k}] = {times[k]:g} <= "
             f"times[{k - 1}] = {times[k - 1]:g})",
-            field="animation.times",
+            field=f"{field}.times",
         )
     bottom = np.abs(poses[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=-1)
     rot = poses[..., :3, :3]
@@ -112,14 +154,92 @@ def _check_animation(
         raise InputError(
             f"pose of body {b} ({bodies[b][0]!r}) at frame {f} is not a rigid transform "
             "(rotation must be orthonormal with det +1, last row [0, 0, 0, 1])",
-            field=f"animation.poses[{f}, {b}]",
+            field=f"{field}.poses[{f}, {b}]",
         )
+    return poses, times
+
+
+def _check_closest(value: Any, field: str) -> tuple[float, FloatArray] | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping) or set(value) != {"distance", "points"}:
+        raise InputError(
+            "must be a dict with keys 'distance' (m) and 'points' (2, 3) m", field=field
+        )
+    d = _array([value["distance"]], f"{field}.distance", "(1,)")
+    pts = _array(value["points"], f"{field}.points", "(2, 3)")
+    return float(d[0]), pts
+
+
+def _check_animation(
+    animation: Any, max_body_points: int
+) -> tuple[list[tuple[str, FloatArray, str | None]], list[_Plan], int]:
+    """Validate the animation dict; return (bodies subsampled, plans, active plan index)."""
+    if not isinstance(animation, Mapping):
+        raise InputError(
+            "must be a dict with keys 'bodies' and 'poses', 'times' (one plan) or 'plans'",
+            field="animation",
+            value=type(animation).__name__,
+        )
+    single = {"bodies", "poses", "times", "name", "closest"}
+    multi = {"bodies", "plans", "active"}
+    if "plans" in animation:
+        extra = sorted(set(animation) - multi)
+        missing = [k for k in ("bodies",) if k not in animation]
+    else:
+        extra = sorted(set(animation) - single)
+        missing = [k for k in ("bodies", "poses", "times") if k not in animation]
+    if missing:
+        raise InputError(f"missing key(s) {missing}", field="animation")
+    if extra:
+        raise InputError(f"unknown key(s) {extra}", field="animation")
+    bodies = _point_sets(animation["bodies"], "animation.bodies", "body", min_points=1)
+    if not bodies:
+        raise InputError("needs at least one body", field="animation.bodies")
+    plans: list[_Plan] = []
+    if "plans" in animation:
+        items = animation["plans"]
+        if isinstance(items, (str, bytes, Mapping)) or not isinstance(items, Sequence) or not items:
+            raise InputError("must be a non-empty list of plan dicts", field="animation.plans")
+        for i, item in enumerate(items):
+            f = f"animation.plans[{i}]"
+            if not isinstance(item, Mapping):
+                raise InputError("must be a dict with keys 'name', 'poses', 'times'", field=f)
+            missing = [k for k in ("name", "poses", "times") if k not in item]
+            if missing:
+                raise InputError(f"missing key(s) {missing}", field=f)
+            extra = sorted(set(item) - {"name", "poses", "times", "closest"})
+            if extra:
+                raise InputError(f"unknown key(s) {extra}", field=f)
+            name = _label(item["name"], f"{f}.name")
+            poses, times = _check_poses(item["poses"], item["times"], f, bodies)
+            plans.append(
+                _Plan(name, poses, times, _check_closest(item.get("closest"), f"{f}.closest"))
+            )
+        active = animation.get("active", len(plans) - 1)
+        if (
+            isinstance(active, bool)
+            or not isinstance(active, (int, np.integer))
+            or not (0 <= active < len(plans))
+        ):
+            raise InputError(
+                f"must be a plan index in [0, {len(plans) - 1}]",
+                field="animation.active",
+                value=active,
+            )
+    else:
+        poses, times = _check_poses(animation["poses"], animation["times"], "animation", bodies)
+        name = _label(animation.get("name", "plan"), "animation.name")
+        plans.append(
+            _Plan(name, poses, times, _check_closest(animation.get("closest"), "animation.closest"))
+        )
+        active = 0
     picked = []
     rng_seed = 1
     for i, (name, pts, color) in enumerate(bodies):
         (k,) = _subsample([pts.shape[0]], max_body_points, seed=rng_seed + i)
         picked.append((name, pts[k], color))
-    return picked, poses, times
+    return picked, plans, int(active)
 
 
 def _moving_points(
@@ -134,12 +254,60 @@ def _moving_points(
     return np.concatenate(out, axis=1).astype(np.float32)
 
 
+def _marks(value: Any) -> list[tuple[str, str, FloatArray]]:
+    items = _entries(value, "marks", 3, "(group, label, xyz (3,) m)")
+    out = []
+    for i, (group, label, xyz) in enumerate(items):
+        g = _label(group, f"marks[{i}].group")
+        lab = _label(label, f"marks[{i}].label")
+        out.append((g, lab, _array(xyz, f"marks[{i}].xyz", "(3,)", f"mark {lab!r}")))
+    return out
+
+
+def _camera(
+    focus: FloatArray | None, scene_pts: FloatArray, lo: FloatArray, hi: FloatArray
+) -> dict[str, Any]:
+    """A camera that looks at ``focus`` (P, 3) from the side away from the scene's mass.
+
+    Plotly's camera lives in the scene's normalised box (the data box scaled to the
+    aspect ratio, centred on 0): the centre is the focus centroid, the eye sits 45° up,
+    on the horizontal line from the scene centroid through the focus centroid, far
+    enough to see the whole box.
+    """
+    if focus is None or focus.shape[0] == 0:
+        return {"eye": {"x": 1.4, "y": 1.4, "z": 1.0}}
+    span = np.maximum(hi - lo, 1e-9)
+    ratio = span / span.max()
+    mid = 0.5 * (lo + hi)
+
+    def norm(p: FloatArray) -> FloatArray:
+        return (p - mid) / span * ratio
+
+    c = norm(focus.mean(axis=0))
+    away = c - norm(scene_pts.mean(axis=0))
+    away[2] = 0.0
+    if np.linalg.norm(away) < 1e-6:
+        away = np.array([1.0, 1.0, 0.0])
+    d = away / np.linalg.norm(away)
+    direction = np.array([d[0], d[1], 1.0]) / np.sqrt(2.0)
+    eye = c + 1.6 * direction
+    as_dict = {"x": float(eye[0]), "y": float(eye[1]), "z": float(eye[2])}
+    return {
+        "eye": as_dict,
+        "center": {"x": float(c[0]), "y": float(c[1]), "z": float(c[2])},
+        "up": {"x": 0.0, "y": 0.0, "z": 1.0},
+    }
+
+
 def write_viewer(
     path: str | os.PathLike[str],
     *,
     clouds: Sequence[tuple[str, ArrayLike, Color]],
     trajectories: Sequence[tuple[str, ArrayLike, Color]],
     animation: Mapping[str, Any] | None = None,
+    marks: Sequence[tuple[str, str, ArrayLike]] = (),
+    label_clouds: bool = True,
+    camera_focus: ArrayLike | None = None,
     title: str = "cloudtraj viewer",
     max_points: int = 30000,
     max_body_points: int = 300,
@@ -157,17 +325,30 @@ def write_viewer(
     trajectories : list of (label, xyz, color)
         Tool paths drawn as 3-D lines; ``xyz`` : (K, 3) float, m.
     animation : dict, optional
-        Moving bodies (robot links, tool):
+        Moving bodies (robot links, tool) along one or more plans:
 
         - ``"bodies"`` : list of (name, points (Nb, 3) float m in the body frame, color),
           each subsampled to at most ``max_body_points`` points;
-        - ``"poses"`` : (F, B, 4, 4) float, world pose of each of the B bodies at each of
-          the F frames (homogeneous transforms, translation in m);
-        - ``"times"`` : (F,) float, s, strictly increasing.
+        - one plan: ``"poses"`` : (F, B, 4, 4) float, world pose of each of the B bodies
+          at each of the F frames (translation in m); ``"times"`` : (F,) float, s,
+          strictly increasing; optional ``"name"`` (str) and ``"closest"``;
+        - or several: ``"plans"`` : list of dicts with ``"name"``, ``"poses"``,
+          ``"times"`` and optional ``"closest"``, and ``"active"`` : the index shown
+          first (default: the last).
 
-        Rendered as plotly frames with a Play/Pause button and a time slider; all moving
-        points are one Scatter3d trace, colored per body. Playback runs at real time
-        (frame duration = mean frame spacing, at least 20 ms).
+        ``"closest"`` is ``{"distance": m, "points": (2, 3) m}``: the closest approach of
+        the plan, drawn as a segment labelled with its distance. Rendered as plotly frames
+        with Play/Pause and a time slider; with several plans a selector above the plot
+        picks the plan animated, and the plan's name is shown above the plot and in the
+        title. Playback runs at real time (frame duration = mean frame spacing, >= 20 ms).
+    marks : list of (group, label, xyz)
+        Points marked and labelled in 3-D (stations, approach points): one legend entry
+        and marker symbol per group; ``xyz`` : (3,) float, m.
+    label_clouds : bool
+        Write each static cloud's name in 3-D above its top centre.
+    camera_focus : (P, 3) float, m, optional
+        Points the initial camera must show (robot base, stations): it looks at their
+        centroid from above, from the side away from the clouds.
     title : str
         Plot and page title.
     max_points : int
@@ -177,11 +358,12 @@ def write_viewer(
 
     Notes
     -----
-    The axis ranges are fixed to the bounds of everything shown (over all frames) and
-    ``scene.aspectmode="data"``, so the scale is equal on x, y, z and does not change
-    while the animation plays. float32 coordinates (0.1 mm resolution over tens of m) keep
-    the file small: about 7 MB for 30k cloud points and 40 frames of 2k moving points,
-    most of it plotly.js.
+    The axis ranges are fixed to the bounds of everything shown (over all frames) and the
+    aspect ratio equals the data ranges, so the scale is equal on x, y, z and does not
+    change while the animation plays. float32 coordinates keep the file small: about
+    7 MB for 30k cloud points and 40 frames of 2k moving points, most of it plotly.js.
+    ``<body>`` gets ``data-rendered`` (traces), ``data-frames`` (frames of the plan
+    shown), ``data-plans`` and ``data-plan`` (the name of the plan shown) once drawn.
 
     Raises
     ------
@@ -199,8 +381,10 @@ def write_viewer(
     max_body_points = _positive_int(max_body_points, "max_body_points")
     cl = _point_sets(clouds, "clouds", "cloud")
     tr = _point_sets(trajectories, "trajectories", "trajectory", min_points=1)
+    mk = _marks(marks)
+    focus = None if camera_focus is None else _array(camera_focus, "camera_focus", "(P, 3)")
     anim = None if animation is None else _check_animation(animation, max_body_points)
-    if not any(p.shape[0] for _, p, _ in cl) and not tr and anim is None:
+    if not any(p.shape[0] for _, p, _ in cl) and not tr and anim is None and not mk:
         raise InputError("nothing to show: clouds and trajectories are empty, no animation")
 
     picks = _subsample([p.shape[0] for _, p, _ in cl], max_points)
@@ -208,6 +392,7 @@ def write_viewer(
 
     traces: list[Any] = []
     bounds: list[NDArray[Any]] = []
+    label_xyz, label_text, label_color = [], [], []
     for name, pts, color in cl:
         if not pts.shape[0]:
             continue
@@ -224,6 +409,10 @@ def write_viewer(
                 hoverinfo="name",
             )
         )
+        top = pts[:, 2].max()
+        label_xyz.append([*np.median(pts[:, :2], axis=0), top + 0.15])
+        label_text.append(name)
+        label_color.append(color)
     for label, xyz, color in tr:
         p32 = xyz.astype(np.float32)
         bounds.append(p32)
@@ -237,21 +426,62 @@ def write_viewer(
                 line={"width": 5, "color": color},
             )
         )
+    if label_clouds and label_text:
+        lx = np.asarray(label_xyz, dtype=np.float64)
+        bounds.append(lx.astype(np.float32))
+        traces.append(
+            go.Scatter3d(
+                x=lx[:, 0],
+                y=lx[:, 1],
+                z=lx[:, 2],
+                mode="text",
+                name="labels",
+                text=label_text,
+                textfont={"size": 15, "color": label_color},
+                hoverinfo="skip",
+            )
+        )
+    groups = list(dict.fromkeys(g for g, _, _ in mk))
+    for gi, group in enumerate(groups):
+        members = [(lab, xyz) for g, lab, xyz in mk if g == group]
+        xyz = np.array([m[1] for m in members])
+        bounds.append(xyz.astype(np.float32))
+        traces.append(
+            go.Scatter3d(
+                x=xyz[:, 0],
+                y=xyz[:, 1],
+                z=xyz[:, 2],
+                mode="markers+text",
+                name=group,
+                text=[m[0] for m in members],
+                textposition="top center",
+                marker={
+                    "size": 6,
+                    "symbol": _MARK_SYMBOLS[gi % len(_MARK_SYMBOLS)],
+                    "color": _MARK_COLORS[gi % len(_MARK_COLORS)],
+                    "line": {"width": 1, "color": "#ffffff"},
+                },
+                textfont={"size": 12, "color": _MARK_COLORS[gi % len(_MARK_COLORS)]},
+            )
+        )
 
     frames: list[Any] = []
     layout_extra: dict[str, Any] = {}
+    info: dict[str, Any] = {"plans": [], "active": 0, "robot": -1, "closest": -1}
     if anim is not None:
-        bodies, poses, times = anim
-        moving = _moving_points(bodies, poses)  # (F, P, 3)
-        bounds.append(moving.reshape(-1, 3))
+        bodies, plans, active = anim
+        moving = [_moving_points(bodies, pl.poses) for pl in plans]  # each (F, P, 3)
+        for m in moving:
+            bounds.append(m.reshape(-1, 3))
         point_colors = np.concatenate([[c] * p.shape[0] for _, p, c in bodies]).tolist()
         point_names = np.concatenate([[n] * p.shape[0] for n, p, _ in bodies]).tolist()
         robot_index = len(traces)
+        m0 = moving[active]
         traces.append(
             go.Scatter3d(
-                x=moving[0, :, 0],
-                y=moving[0, :, 1],
-                z=moving[0, :, 2],
+                x=m0[0, :, 0],
+                y=m0[0, :, 1],
+                z=m0[0, :, 2],
                 mode="markers",
                 name="robot",
                 marker={"size": 2.5, "color": point_colors},
@@ -259,17 +489,57 @@ def write_viewer(
                 hoverinfo="text",
             )
         )
-        names = [f"f{i}" for i in range(len(times))]
-        frames = [
-            go.Frame(
-                name=names[i],
-                traces=[robot_index],
-                data=[go.Scatter3d(x=m[:, 0], y=m[:, 1], z=m[:, 2])],
+        info["robot"] = robot_index
+        info["active"] = active
+        if any(pl.closest is not None for pl in plans):
+            info["closest"] = len(traces)
+            first = plans[active].closest
+            cx = [] if first is None else first[1][:, 0].tolist()
+            cy = [] if first is None else first[1][:, 1].tolist()
+            cz = [] if first is None else first[1][:, 2].tolist()
+            ctext = ["", _closest_text(first[0])] if first is not None else []
+            traces.append(
+                go.Scatter3d(
+                    x=cx,
+                    y=cy,
+                    z=cz,
+                    mode="lines+markers+text",
+                    name="closest approach",
+                    text=ctext,
+                    textposition="middle right",
+                    line={"width": 6, "color": _CLOSEST_COLOR},
+                    marker={"size": 4, "color": _CLOSEST_COLOR},
+                    textfont={"size": 14, "color": _CLOSEST_COLOR},
+                )
             )
-            for i, m in enumerate(moving)
-        ]
-        dt_ms = 1000.0 * float(np.mean(np.diff(times))) if len(times) > 1 else 100.0
-        dt_ms = max(20.0, dt_ms)
+        for k, (pl, m) in enumerate(zip(plans, moving, strict=True)):
+            names = [f"p{k}f{i}" if len(plans) > 1 else f"f{i}" for i in range(len(pl.times))]
+            frames += [
+                go.Frame(
+                    name=names[i],
+                    traces=[robot_index],
+                    data=[go.Scatter3d(x=mi[:, 0], y=mi[:, 1], z=mi[:, 2])],
+                )
+                for i, mi in enumerate(m)
+            ]
+            dt_ms = 1000.0 * float(np.mean(np.diff(pl.times))) if len(pl.times) > 1 else 100.0
+            info["plans"].append(
+                {
+                    "name": pl.name,
+                    "frames": names,
+                    "times": [f"{t:.2f}" for t in pl.times],
+                    "dt_ms": max(20.0, dt_ms),
+                    "closest": None
+                    if pl.closest is None
+                    else {
+                        "x": pl.closest[1][:, 0].tolist(),
+                        "y": pl.closest[1][:, 1].tolist(),
+                        "z": pl.closest[1][:, 2].tolist(),
+                        "text": ["", _closest_text(pl.closest[0])],
+                    },
+                }
+            )
+        cur = info["plans"][active]
         still = {"mode": "immediate", "frame": {"duration": 0, "redraw": True}}
         still["transition"] = {"duration": 0}
         layout_extra["updatemenus"] = [
@@ -287,11 +557,11 @@ def write_viewer(
                         "label": "Play",
                         "method": "animate",
                         "args": [
-                            None,
+                            cur["frames"],
                             {
                                 "mode": "immediate",
                                 "fromcurrent": True,
-                                "frame": {"duration": dt_ms, "redraw": True},
+                                "frame": {"duration": cur["dt_ms"], "redraw": True},
                                 "transition": {"duration": 0},
                             },
                         ],
@@ -311,8 +581,8 @@ def write_viewer(
                 "pad": {"t": 30},
                 "currentvalue": {"prefix": "t = ", "suffix": " s"},
                 "steps": [
-                    {"label": f"{t:.2f}", "method": "animate", "args": [[name], still]}
-                    for name, t in zip(names, times, strict=True)
+                    {"label": lab, "method": "animate", "args": [[name], still]}
+                    for name, lab in zip(cur["frames"], cur["times"], strict=True)
                 ],
             }
         ]
@@ -320,32 +590,60 @@ def write_viewer(
     allpts = np.concatenate(bounds, axis=0).astype(np.float64)
     lo, hi = allpts.min(axis=0), allpts.max(axis=0)
     pad = 0.02 * max(float(np.max(hi - lo)), 1e-3)
+    lo, hi = lo - pad, hi + pad
     axes = {
-        f"{ax}axis": {"title": {"text": f"{ax} [m]"}, "range": [lo[i] - pad, hi[i] + pad]}
+        f"{ax}axis": {"title": {"text": f"{ax} [m]"}, "range": [lo[i], hi[i]]}
         for i, ax in enumerate("xyz")
     }
+    span = hi - lo
+    ratio = span / span.max()
+    scene_pts = np.concatenate([p for _, p, _ in cl if p.shape[0]] or [allpts], axis=0)
+    full_title = title
+    if info["plans"]:
+        full_title = f"{title} · animated: {info['plans'][info['active']]['name']}"
     fig = go.Figure(data=traces, frames=frames or None)
     fig.update_layout(
-        title={"text": title},
-        scene={"aspectmode": "data", **axes},
+        title={"text": html.escape(full_title)},
+        scene={
+            "aspectmode": "manual",
+            "aspectratio": {"x": ratio[0], "y": ratio[1], "z": ratio[2]},
+            "camera": _camera(focus, scene_pts, lo, hi),
+            **axes,
+        },
         legend={"itemsizing": "constant"},
         margin={"l": 0, "r": 0, "t": 40, "b": 0},
         **layout_extra,
     )
+    info["title"] = title
+    script = _POST_SCRIPT.replace("{info}", json.dumps(info)).replace("{plot_id}", DIV_ID)
     text = pio.to_html(
         fig,
         include_plotlyjs=True,
         full_html=True,
         div_id=DIV_ID,
-        post_script=_POST_SCRIPT,
+        post_script=script,
         config={"displaylogo": False, "responsive": True},
-        default_height="90vh",
+        default_height="85vh",
         default_width="100%",
         auto_play=False,
     )
     end_head = "</head>"
     if end_head in text:
         text = text.replace(end_head, f"<title>{html.escape(title)}</title>\n{end_head}", 1)
+    if info["plans"]:
+        options = "".join(
+            f'<option value="{k}"{" selected" if k == info["active"] else ""}>'
+            f"{html.escape(p['name'])}</option>"
+            for k, p in enumerate(info["plans"])
+        )
+        bar = (
+            '<div style="font-family:sans-serif;padding:6px 10px">'
+            f'<label for="{PLAN_SELECT_ID}"><b>Animated plan:</b></label> '
+            f'<select id="{PLAN_SELECT_ID}">{options}</select> '
+            f'<span id="{PLAN_NAME_ID}" style="font-weight:bold;margin-left:1em">'
+            f"{html.escape(info['plans'][info['active']]['name'])}</span></div>"
+        )
+        text = re.sub(r"(<body[^>]*>)", lambda m: m.group(1) + bar, text, count=1)
     atomic_write_text(path, text)
     log.debug(
         "wrote viewer %s: %d traces, %d frames, %.1f MB",
@@ -354,3 +652,7 @@ def write_viewer(
         len(frames),
         len(text) / 1e6,
     )
+
+
+def _closest_text(distance: float) -> str:
+    return f"closest approach {1000.0 * distance:.0f} mm"
