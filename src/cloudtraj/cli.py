@@ -16,8 +16,36 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     rich_markup_mode="rich",
-    help="Offline trajectory planning for robot workcells modelled as point clouds.",
+    help="Offline trajectory planning for robot workcells modelled as point clouds. "
+    "Plans trade time against smoothness with one weight, alpha in [0, 1]: "
+    "0 = smoothest (least jerk), 1 = fastest (shortest time).",
 )
+
+_ALPHA_HELP = (
+    "Time versus smoothness, in [0, 1]: 0 = smoothest (least jerk), 1 = fastest "
+    "(shortest time); the weight of time in the chapter's eq. 6.2."
+)
+
+
+def _show_version(value: bool) -> None:
+    if value:
+        from cloudtraj import __version__
+
+        typer.echo(f"cloudtraj {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_show_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Offline trajectory planning for robot workcells modelled as point clouds."""
+
 
 CellArg = Annotated[str, typer.Argument(help="A cell YAML file, or 'demo' for the built-in cell.")]
 
@@ -77,7 +105,9 @@ def demo(
     seed: Annotated[int, typer.Option(help="Seed of every search.")] = 1,
 ) -> None:
     """The chapter's case study on the built-in cell (M1 -> M2): every profile at alpha 0.25,
-    0.5 and 0.75, Tables 6.2/6.3, the comparisons, figures, report and 3-D viewer.
+    0.5 and 0.75 (alpha trades time against smoothness: 0 = smoothest, 1 = fastest), the
+    results table (the chapter's Tables 6.2/6.3), the comparisons, figures, report and 3-D
+    viewer.
 
     Example: [bold]cloudtraj demo --quick --out demo_out[/]
     """
@@ -137,7 +167,7 @@ def plan_cmd(
     profile: Annotated[
         str, typer.Option(help="quintic | quintic-via | sextic-via | bspline")
     ] = "bspline",
-    alpha: Annotated[float, typer.Option(help="Weight of time in eq. 6.2, in [0, 1].")] = 0.5,
+    alpha: Annotated[float, typer.Option(help=_ALPHA_HELP)] = 0.5,
     via: Annotated[int, typer.Option(help="Via-points of the B-spline.")] = 4,
     seed: Annotated[int, typer.Option(help="Seed of the search.")] = 0,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("plan_out"),
@@ -481,7 +511,7 @@ def retime(
     vmax: Annotated[str, typer.Option(help="Velocity limits, comma separated, rad/s.")],
     amax: Annotated[str, typer.Option(help="Acceleration limits, rad/s^2.")],
     jmax: Annotated[str, typer.Option(help="Jerk limits, rad/s^3.")],
-    alpha: Annotated[float, typer.Option(help="Weight of time in eq. 6.2.")] = 0.5,
+    alpha: Annotated[float, typer.Option(help=_ALPHA_HELP)] = 0.5,
     out: Annotated[Path, typer.Option(help="Output CSV of the sampled trajectory.")] = Path(
         "retimed.csv"
     ),
