@@ -527,7 +527,12 @@ def pareto_front(
     ax = fig.add_subplot()
     ax.scatter(pts[:, 0], pts[:, 1], s=12, c="0.6", label=f"candidates ({pts.shape[0]})")
     ax.step(
-        nd[:, 0], nd[:, 1], where="post", color="C0", lw=1.5, label=f"non-dominated ({nd.shape[0]})"
+        nd[:, 0],
+        nd[:, 1],
+        where="post",
+        color="C0",
+        lw=1.5,
+        label=f"non-dominated ({nd.shape[0]}, of candidates and marked plans)",
     )
     ax.scatter(nd[:, 0], nd[:, 1], s=18, c="C0", zorder=3)
     for k, (label, tm, jk) in enumerate(marks):

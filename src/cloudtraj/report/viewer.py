@@ -290,7 +290,7 @@ def _camera(
         away = np.array([1.0, 1.0, 0.0])
     d = away / np.linalg.norm(away)
     direction = np.array([d[0], d[1], 1.0]) / np.sqrt(2.0)
-    eye = c + 1.6 * direction
+    eye = c + 1.8 * direction
     as_dict = {"x": float(eye[0]), "y": float(eye[1]), "z": float(eye[2])}
     return {
         "eye": as_dict,
