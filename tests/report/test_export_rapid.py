@@ -523,12 +523,16 @@ def test_cli_export_rapid_options_and_cycle(tmp_path: Path) -> None:
         (["--module", "1x"], "field '--module': must be a RAPID identifier"),
         (["--zone", "z 1"], "field '--zone': must be a RAPID identifier"),
         (["--spacing", "-2"], "field '--spacing': must be a positive number"),
+        (["--dwell", "-1"], "field '--dwell': must be >= 0 s"),
+        (["--proc", "MODULE"], "field '--proc': is a RAPID reserved word"),
+        (["--format", "ros", "SECOND"], "field 'PLAN_JSON': --format ros takes one plan.json"),
     ],
 )
 def test_cli_export_bad_options_exit_2(tmp_path: Path, args: list[str], match: str) -> None:
     from cloudtraj.cli import app
 
     p1 = _plan_dir(tmp_path, "a", "M1", "M2", _demo_name())
+    args = [str(p1) if a == "SECOND" else a for a in args]
     r = CliRunner().invoke(app, ["export", str(p1), *args])
     assert r.exit_code == 2
     assert match in " ".join(r.output.split())
