@@ -283,6 +283,15 @@ def test_viewer_plan_selector_labels_and_marks(
     assert by_name["stations"][2] == ["M1", "M2"]
     assert by_name["approach points"][2] == ["M1 approach"]
     assert by_name["closest approach"][2] == ["", "closest approach 31 mm"]
+    # the camera looks at the focus (robot base, stations) from above, from the side away
+    # from the clouds, so that the machines are behind what it must show
+    cam = page.eval(f"document.getElementById('{DIV_ID}')._fullLayout.scene.camera")
+    eye = np.array([cam["eye"][k] for k in "xyz"])
+    centre = np.array([cam["center"][k] for k in "xyz"])
+    assert eye[2] > centre[2]
+    clouds_mid = np.concatenate([p for _, p, _ in scene["clouds"]]).mean(axis=0)
+    focus_mid = np.mean([[0.0, 0.0, 0.0], [1.5, -0.5, 1.6], [-0.5, 1.5, 1.2]], axis=0)
+    assert np.dot((eye - centre)[:2], (focus_mid - clouds_mid)[:2]) > 0
     # switch to the second plan: name, title, slider, robot pose and closest approach follow
     page.eval(
         f"""(() => {{ const s = document.getElementById('{PLAN_SELECT_ID}');
