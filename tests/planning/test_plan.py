@@ -638,3 +638,34 @@ def test_alpha_one_plan_is_feasible(cell):
     assert res.feasible, res.message
     peak = max(res.velocity_ratio.max(), res.acceleration_ratio.max(), res.torque_ratio.max())
     assert 0.999 <= peak <= 1.0 + 1e-9
+
+
+@pytest.mark.parametrize("alpha", [0.25, 0.75])
+def test_bspline_is_never_worse_than_the_sextic(cell, alpha):
+    """The B-spline starts from the sextic's plan (searched with the same options and
+    seed), reproduced by joint-space via-points: on the same task and alpha its objective
+    is no worse."""
+    rs = plan(cell, "M1", "M2", profile="sextic-via", alpha=alpha, seed=2, options=FAST)
+    rb = plan(cell, "M1", "M2", profile="bspline", alpha=alpha, seed=2, options=FAST)
+    assert rs.feasible and rb.feasible
+    assert rb.objective <= rs.objective
+
+
+def test_joint_space_seed_reproduces_a_sextic(cell):
+    """seed_from_path in joint space: the B-spline through 4 of a sextic's configurations
+    at its times stays within 1e-3 rad of it (a closed-form reference: the sextic itself)
+    and has no more jerk."""
+    from cloudtraj.planning.problem import PlanProblem
+    from cloudtraj.trajectory.profiles import SexticVia
+
+    q0, q1 = cell.station_q("M1"), cell.station_q("M2")
+    qv = 0.5 * (q0 + q1) + np.array([0.2, -0.1, 0.1, 0.3, 0.1, 0.2])
+    sx = SexticVia(q0[None], qv[None], q1[None], np.array([2.8]), np.array([1.4]))[0]
+    P = PlanProblem(
+        cell, q0, q1, profile="bspline", n_via=4, alpha=0.5, dt=0.025, lead="wrist",
+        via_box=np.zeros((2, 3)), w_bounds=(0.1, 5.0), via_space="joint",
+    )  # fmt: skip
+    b = P.decode(P.seed_from_path(sx)[None]).traj[0]
+    t = np.linspace(0.0, 2.8, 300)
+    assert np.abs(b.sample(t).q - sx.sample(t).q).max() < 1e-3
+    assert b.jerk_integral().sum() <= sx.jerk_integral().sum() * (1 + 1e-9)

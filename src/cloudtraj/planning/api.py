@@ -54,6 +54,11 @@ class PlanOptions:
         it from the start's to the goal's along the geodesic, so the tool turns evenly;
         "joint" (lead "wrist" only) solves joints 1-3 for the wrist centre and moves the
         wrist joints 4-6 along the straight joint-space line, which leaves the wrist calmer.
+    via_space : what the search varies at a via-point: "cartesian" (the chapter's: the lead
+        point's xyz, the orientation set by ``orientation``) or "joint" (all joint angles,
+        so the orientation and arm configuration are free too). "auto": "joint" for the
+        B-spline, which then starts from the sextic's plan and reproduces it closely,
+        "cartesian" for the single-via profiles.
     collision : impose the collision constraint in the search (False gives the chapter's
         "original trajectory", planned blind to the machines; the verification still checks).
     """
@@ -62,6 +67,7 @@ class PlanOptions:
     generations: int = 150
     dt: float = 0.025
     path_step: float = 0.02
+    via_space: str = "auto"
     lead: str = "wrist"
     via_margin: float = 0.6
     w_min: float = 0.1
@@ -81,10 +87,21 @@ class PlanOptions:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and np.isfinite(v)):
                 raise InputError("must be a finite number > 0", field=name, value=v)
+        if self.via_space not in ("auto", "cartesian", "joint"):
+            raise InputError(
+                "must be auto, cartesian or joint", field="via_space", value=self.via_space
+            )
         if self.orientation not in ("slerp", "joint"):
             raise InputError("must be slerp or joint", field="orientation", value=self.orientation)
         if self.lead not in ("wrist", "flange", "tcp"):
             raise InputError("must be wrist, flange or tcp", field="lead", value=self.lead)
+
+    def resolved_via_space(self, profile: str) -> str:
+        """``via_space`` for a profile: "auto" is "joint" for the B-spline, else
+        "cartesian" (the chapter's lead-point via-point)."""
+        if self.via_space != "auto":
+            return self.via_space
+        return "joint" if profile == "bspline" else "cartesian"
 
 
 def _endpoint(cell: Any, what: Any, role: str) -> tuple[Array, str]:
@@ -198,6 +215,7 @@ def plan(
         collision=opts.collision,
         orientation=opts.orientation,
         path_step=opts.path_step,
+        via_space=opts.resolved_via_space(profile),
     )
     sub = None
     if profile == "bspline":
@@ -210,17 +228,20 @@ def plan(
     shared = [problem] if sub is None else [problem, sub]
     with SharedEvaluation(shared, usable_processes(processes)):
         if sub is not None:
-            # Warm start: a short search of the single-via sextic gives a smooth,
-            # collision-free path; the B-spline's via-points on it start the GA close to it
-            # (a quintic spline through points of the sextic at the sextic's times nearly
-            # reproduces it).
+            # Warm start: the sextic through one via-point, searched as a plan of its own
+            # would be (same options and seed), gives a smooth, collision-free path. In
+            # joint space a quintic B-spline through points of it at its times reproduces
+            # it closely (about 1e-4 rad) at a slightly lower jerk, so the B-spline starts
+            # from the sextic's plan and, elitist from there, ends no worse than it.
             pre = genetic_search(
-                sub,
-                pop_size=max(16, opts.pop_size // 2),
-                generations=max(5, opts.generations // 4),
-                seed=seed,
+                sub, pop_size=opts.pop_size, generations=opts.generations, seed=seed
             )
-            problem.extra_seeds = problem.seed_from_path(sub.decode(pre.x[None]).traj[0])[None]
+            xs = pre.x
+            if not pre.interrupted:
+                if opts.refine_iterations:
+                    xs = pattern_search(sub, xs, iterations=opts.refine_iterations)
+                xs = time_scale(sub, xs, opts.verify_dt)
+            problem.extra_seeds = problem.seed_from_path(sub.decode(xs[None]).traj[0])[None]
             problem.evaluations += sub.evaluations
         search = genetic_search(
             problem,

@@ -148,6 +148,8 @@ class PlanProblem:
         orientation: str = "slerp",
         path_step: float = 0.02,
         refine_levels: int = 1,
+        via_space: str = "cartesian",
+        joint_margin: float = 0.8,
     ) -> None:
         if not 0.0 <= alpha <= 1.0:  # False for NaN too
             raise InputError("alpha must lie in [0, 1]", field="alpha", value=alpha)
@@ -175,6 +177,9 @@ class PlanProblem:
         self.cheap_first = cheap_first
         self.path_step = float(path_step)
         self.refine_levels = int(refine_levels)
+        if via_space not in ("cartesian", "joint"):
+            raise InputError("must be 'cartesian' or 'joint'", field="via_space", value=via_space)
+        self.via_space = via_space
         if orientation not in ("joint", "slerp"):
             raise InputError("must be 'joint' or 'slerp'", field="orientation", value=orientation)
         self.orientation = orientation
@@ -185,6 +190,16 @@ class PlanProblem:
         self.R_via = slerp(F0[:3, :3], F1[:3, :3], s) if self.p else np.zeros((0, 3, 3))
         self.via_box = np.asarray(via_box, dtype=float)
         self.w_bounds = (float(w_bounds[0]), float(w_bounds[1]))
+        if via_space == "joint":
+            # joint-space via-points: a box around the start and goal, within the bounds
+            lim = self.robot.limits
+            span = np.stack([self.q_start, self.q_goal])
+            self.via_box = np.stack(
+                [
+                    np.maximum(lim.lower, span.min(0) - joint_margin),
+                    np.minimum(lim.upper, span.max(0) + joint_margin),
+                ]
+            )
         lo = [*np.tile(self.via_box[0], self.p), *[self.w_bounds[0]] * (self.p + 1)]
         hi = [*np.tile(self.via_box[1], self.p), *[self.w_bounds[1]] * (self.p + 1)]
         self.xl = np.asarray(lo, dtype=float)
@@ -197,18 +212,21 @@ class PlanProblem:
         self._near: _Near | None = None  # the last near candidate's samples and clearances
 
     # ------------------------------------------------------------------ decoding
+    @property
+    def via_dim(self) -> int:
+        """Decision variables per via-point: 3 (lead point xyz, m) or n (joints, rad)."""
+        return self.n if self.via_space == "joint" else 3
+
     def split(self, X: Array) -> tuple[Array, Array]:
+        """Via-points (pop, p, via_dim) and intervals (pop, p + 1) of candidates X."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        xyz = X[:, : 3 * self.p].reshape(len(X), self.p, 3)
-        w = X[:, 3 * self.p :]
-        return xyz, w
+        k = self.via_dim
+        return X[:, : k * self.p].reshape(len(X), self.p, k), X[:, k * self.p :]
 
-    def decode(self, X: Array) -> Decoded:
-        from cloudtraj.trajectory.bspline import QuinticBSpline
-        from cloudtraj.trajectory.profiles import Quintic, SexticVia, TwoQuintics
-
-        xyz, w = self.split(X)
-        pop = len(w)
+    def via_joints(self, xyz: Array) -> tuple[Array, NDArray[np.bool_]]:
+        """Joints (pop, p, n) and reachability (pop, p) of lead-point via-points xyz
+        (pop, p, 3), m, with the flange orientation of ``orientation``."""
+        pop = len(xyz)
         # every via-point's flange pose at once, then IK along them, each solution nearest
         # the one before (the branch is kept; the start is the first reference)
         T = self.cell.flange_from_lead(xyz, self.R_via, self.lead)  # (pop, p, 4, 4)
@@ -234,6 +252,21 @@ class PlanProblem:
             s = (i + 1) / (self.p + 1)
             fill = self.q_start + s * (self.q_goal - self.q_start)
             q_via[:, i] = np.where(reach[:, i, None], q_via[:, i], fill)
+        return q_via, reach
+
+    def decode(self, X: Array) -> Decoded:
+        from cloudtraj.trajectory.bspline import QuinticBSpline
+        from cloudtraj.trajectory.profiles import Quintic, SexticVia, TwoQuintics
+
+        v, w = self.split(X)
+        pop = len(w)
+        if self.via_space == "joint":
+            q_via = np.ascontiguousarray(v)
+            reach = np.ones((pop, self.p), dtype=bool)
+            xyz = self.cell.lead_point(q_via, self.lead) if self.p else v[..., :3]
+        else:
+            xyz = v
+            q_via, reach = self.via_joints(xyz)
         q0 = np.broadcast_to(self.q_start, (pop, self.n))
         q1 = np.broadcast_to(self.q_goal, (pop, self.n))
         traj: PiecewisePolynomial
@@ -683,11 +716,13 @@ class PlanProblem:
     def seeds(self) -> Array:
         """Structured starting candidates (k, n_var): ``extra_seeds`` first, then the
         straight joint-space line, and detours with its via-points lifted by 0.2-0.6 m and
-        pulled 0.3-0.6 m towards the robot's axis, each at the line's timing and 1.5 times it."""
+        pulled 0.3-0.6 m towards the robot's axis, each at the line's timing and 1.5 times it
+        (in joint space, the detours' via-points are their IK solutions where reachable)."""
         base = self.x0()
         if not self.p:
             return np.stack([base, np.clip(base * 1.5, self.xl, self.xu)])
-        xyz, w = self.split(base)
+        _, w = self.split(base)
+        xyz = self.decode(base[None]).xyz
         out = [base]
         for dz, pull in (
             (0.2, 0.0),
@@ -702,19 +737,26 @@ class PlanProblem:
             v[:, 2] += dz
             r = np.linalg.norm(v[:, :2], axis=1, keepdims=True)
             v[:, :2] *= np.maximum(r - pull, 0.3) / np.maximum(r, 1e-9)
+            if self.via_space == "joint":
+                q, ok = self.via_joints(v[None])
+                if not ok.all():
+                    continue
+                v = q[0]
             for scale in (1.0, 1.5):
                 out.append(np.concatenate([v.ravel(), w[0] * scale]))
         return np.clip(np.vstack([self.extra_seeds, np.stack(out)]), self.xl, self.xu)
 
     def seed_from_path(self, traj: PiecewisePolynomial) -> Array:
-        """A candidate (n_var,) whose via-points lie on a given (unbatched) trajectory's lead
-        point path at evenly spaced times, with its duration split evenly."""
+        """A candidate (n_var,) whose via-points lie on a given (unbatched) trajectory's path
+        at evenly spaced times (its joints, or its lead point), with its duration split
+        evenly. In joint space a B-spline so seeded reproduces a smooth trajectory closely
+        (a sextic to about 1e-4 rad with 4 via-points, at a slightly lower jerk)."""
         T = float(traj.duration)
         t = T * np.arange(1, self.p + 1) / (self.p + 1)
         q = traj.sample(t).q
-        xyz = self.cell.lead_point(q, self.lead)
+        v = q if self.via_space == "joint" else self.cell.lead_point(q, self.lead)
         w = np.full(self.p + 1, T / (self.p + 1))
-        return np.clip(np.concatenate([xyz.ravel(), w]), self.xl, self.xu)
+        return np.clip(np.concatenate([v.ravel(), w]), self.xl, self.xu)
 
     def x0(self) -> Array:
         """A sound initial candidate: via-points on the joint-space line, slow feasible timing."""
@@ -728,11 +770,11 @@ class PlanProblem:
             )
         )
         T = max(T * 1.2, self.w_bounds[0] * (self.p + 1))
-        xyz = []
+        v = []
         for i in range(self.p):
             s = (i + 1) / (self.p + 1)
             q = self.q_start + s * (self.q_goal - self.q_start)
-            xyz.append(self.cell.lead_point(q, self.lead))
+            v.append(q if self.via_space == "joint" else self.cell.lead_point(q, self.lead))
         w = np.full(self.p + 1, T / (self.p + 1))
-        x = np.concatenate([np.ravel(xyz), w]) if self.p else w
+        x = np.concatenate([np.ravel(v), w]) if self.p else w
         return np.clip(x, self.xl, self.xu)
