@@ -25,9 +25,15 @@ def read_yaml(path: str | os.PathLike[str]) -> Any:
         with p.open("r", encoding="utf-8") as fh:
             return yaml.safe_load(fh)
     except yaml.YAMLError as exc:
-        raise InputError(f"not valid YAML: {exc}", file=str(p)) from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read: {exc}", file=str(p)) from exc
+        # the problem and where, never the snippet of the file that yaml's str() quotes
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise InputError(f"not valid YAML{where}: {problem}", file=str(p)) from None
+    except UnicodeDecodeError:
+        raise InputError("cannot read: not UTF-8 text", file=str(p)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", file=str(p)) from None
 
 
 def field_path(loc: tuple[Any, ...]) -> str:
@@ -50,10 +56,16 @@ def validate_model(model: type[M], data: Any, file: str | None = None) -> M:
     except ValidationError as exc:
         err = exc.errors()[0]
         msg = err["msg"]
-        if err.get("type") == "missing":
+        kind = err.get("type")
+        if kind == "missing":
             msg = "required field is missing"
-        value = None if err.get("type") == "missing" else err.get("input")
-        if isinstance(value, dict):
+        value = None if kind == "missing" else err.get("input")
+        if isinstance(value, (dict, list)) or kind == "extra_forbidden":
+            value = None  # an unexpected key's content may be anything: not echoed
+        if not err["loc"]:
+            # the document itself is not a mapping (a text file that is not YAML of the
+            # model, e.g. /etc/passwd): say what it is, never what it holds
+            msg = f"expected a YAML mapping of fields, got {type(data).__name__}"
             value = None
         raise InputError(msg, file=file, field=field_path(tuple(err["loc"])), value=value) from None
 

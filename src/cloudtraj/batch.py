@@ -43,6 +43,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator, model_validator
 
 from cloudtraj._io import atomic_write_text, read_yaml, validate_model
+from cloudtraj._limits import MAX_DT, MAX_GENERATIONS, MAX_POP_SIZE, MAX_VIA, MIN_DT
 from cloudtraj.errors import CloudtrajError, InputError
 from cloudtraj.planning.api import PlanOptions
 
@@ -80,7 +81,7 @@ class JobEntry(BaseModel):
     profile: Annotated[list[str], Field(min_length=1)] = ["bspline"]
     alpha: Annotated[list[_Alpha], Field(min_length=1)] = [0.5]
     seed: Annotated[list[int], Field(min_length=1)] = [0]
-    n_via: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)] = [4]
+    n_via: Annotated[list[Annotated[int, Field(ge=0, le=MAX_VIA)]], Field(min_length=1)] = [4]
     pareto: Annotated[list[bool], Field(min_length=1)] = [False]
 
     @field_validator("from_", "to", "profile", "alpha", "seed", "n_via", "pareto", mode="before")
@@ -151,8 +152,14 @@ def cell_ref(
     cell: str | os.PathLike[str],
     base_dir: str | os.PathLike[str] | None = None,
     file: str | None = None,
+    allow_outside: bool = True,
 ) -> tuple[str, str]:
-    """(reference, hash) of a cell: ``("demo", "demo")`` or (absolute path, sha256 of bytes)."""
+    """(reference, hash) of a cell: ``("demo", "demo")`` or (absolute path, sha256 of bytes).
+
+    A relative path is taken from ``base_dir`` (a jobs file's folder). Unless
+    ``allow_outside``, a path outside ``base_dir`` (absolute or ``../``) is refused; the
+    packaged demo cell is always accepted.
+    """
     if str(cell) == "demo":
         return "demo", "demo"
     p = Path(cell)
@@ -161,6 +168,15 @@ def cell_ref(
     p = p.resolve()
     if p == _demo_path().resolve():
         return "demo", "demo"
+    folder = Path(base_dir or ".").resolve()
+    if not allow_outside and not p.is_relative_to(folder):
+        raise InputError(
+            f"is outside the jobs file's folder {folder}; paths in a jobs file are taken from "
+            "its folder and must stay in it (pass --allow-outside to allow it)",
+            file=file,
+            field="cell",
+            value=str(cell),
+        )
     if not p.is_file():
         raise InputError("cell file not found", file=file, field="cell", value=str(cell))
     return str(p), _sha(p.read_bytes())
@@ -188,6 +204,8 @@ class Leg:
     n_via: int
     pareto: bool
     options: tuple[tuple[str, Any], ...]
+    #: the cell file may name files outside its folder (not part of the key)
+    allow_outside: bool = False
 
     def fields(self) -> dict[str, Any]:
         return {
@@ -231,6 +249,8 @@ class Job:
     options: tuple[tuple[str, Any], ...] = field(
         default_factory=lambda: tuple(sorted(dataclasses.asdict(PlanOptions()).items()))
     )
+    #: the cell file may name files outside its folder (not part of the key)
+    allow_outside: bool = False
 
     @property
     def is_cycle(self) -> bool:
@@ -297,6 +317,7 @@ class Job:
                 self.n_via,
                 self.pareto,
                 self.options,
+                self.allow_outside,
             )
             for a, b in pairs
         ]
@@ -304,11 +325,37 @@ class Job:
 
 def _plan_options(spec_opts: dict[str, Any], file: str | None) -> PlanOptions:
     try:
-        return PlanOptions(**spec_opts)
+        opts = PlanOptions(**spec_opts)
     except InputError as exc:
         raise InputError(
             exc.reason, file=file, field=f"options.{exc.field}", value=exc.value
         ) from None
+    _check_options(opts, file)
+    return opts
+
+
+def _check_options(opts: PlanOptions, file: str | None) -> None:
+    """The bounds of :mod:`cloudtraj._limits` on the options' work."""
+    import math
+
+    for name, lo, hi in (
+        ("pop_size", 2, MAX_POP_SIZE),
+        ("generations", 1, MAX_GENERATIONS),
+        ("dt", MIN_DT, MAX_DT),
+        ("verify_dt", 1e-4, MAX_DT),
+        ("output_dt", 1e-4, MAX_DT),
+    ):
+        v = getattr(opts, name)
+        if not (math.isfinite(v) and lo <= v <= hi):
+            raise InputError(
+                f"must lie in [{lo:g}, {hi:g}]", file=file, field=f"options.{name}", value=v
+            )
+    for name in ("w_min", "w_max", "via_margin"):
+        v = getattr(opts, name)
+        if v is not None and not (math.isfinite(v) and 0 < v <= 1e3):
+            raise InputError(
+                "must be a finite number in (0, 1000]", file=file, field=f"options.{name}", value=v
+            )
 
 
 def expand_jobs(
@@ -317,19 +364,25 @@ def expand_jobs(
     base_dir: str | os.PathLike[str] | None = None,
     file: str | None = None,
     options: PlanOptions | None = None,
+    allow_outside: bool = False,
 ) -> list[Job]:
     """The jobs of a jobs spec, each list field expanded into the cartesian product.
 
     ``base_dir`` resolves a relative cell path (the jobs file's folder; default: cwd);
-    ``file`` names the jobs file in errors; ``options`` overrides the spec's options.
-    Raises InputError naming the file and the field path.
+    ``file`` names the jobs file in errors; ``options`` overrides the spec's options;
+    ``allow_outside``: the cell may lie outside ``base_dir`` (checked only with a
+    ``base_dir``) and name files outside its own folder. Raises InputError naming the file
+    and the field path, also for a transfer from a station to itself (in a sweep too: list
+    the pairs as separate jobs).
     """
     js = spec if isinstance(spec, JobsFile) else validate_model(JobsFile, spec, file=file)
     opts = options or _plan_options(js.options.model_dump(exclude_unset=True), file)  # type: ignore[attr-defined]
     opt_items = tuple(sorted(dataclasses.asdict(opts).items()))
-    ref, h = cell_ref(js.cell, base_dir, file)
+    # a cell path of a jobs file must stay in its folder; a spec without one names any path
+    ref, h = cell_ref(js.cell, base_dir, file, allow_outside=allow_outside or base_dir is None)
     out: list[Job] = []
-    for e in js.jobs:
+    for i, e in enumerate(js.jobs):
+        _check_route(e, i, file)
         common = itertools.product(e.profile, e.alpha, e.seed, e.n_via, e.pareto)
         routes: list[tuple[str | None, str | None, tuple[str, ...] | None]]
         if e.cycle is not None:
@@ -339,19 +392,57 @@ def expand_jobs(
             routes = [(a, b, None) for a, b in itertools.product(e.from_, e.to)]
         for (a, b, c), (prof, alpha, seed, nv, par) in itertools.product(routes, list(common)):
             out.append(
-                Job(a, b, c, prof, float(alpha), int(seed), int(nv), bool(par), ref, h, opt_items)
-            )
+                Job(
+                    a, b, c, prof, float(alpha), int(seed), int(nv), bool(par), ref, h,
+                    opt_items, allow_outside,
+                )
+            )  # fmt: skip
     return out
 
 
-def load_jobs(path: str | os.PathLike[str], options: PlanOptions | None = None) -> list[Job]:
-    """Read, validate and expand a jobs file."""
+def _check_route(e: JobEntry, i: int, file: str | None) -> None:
+    """Refuse a transfer from a station to itself (nothing to plan)."""
+    if e.cycle is not None:
+        for k, c in enumerate(e.cycle):
+            for a, b in zip(c[:-1], c[1:], strict=True):
+                if a == b:
+                    raise InputError(
+                        f"goes from station '{a}' to itself; consecutive stations must differ",
+                        file=file,
+                        field=f"jobs[{i}].cycle" + (f"[{k}]" if len(e.cycle) > 1 else ""),
+                    )
+        return
+    assert e.from_ is not None and e.to is not None
+    same = sorted(set(e.from_) & set(e.to))
+    if same:
+        raise InputError(
+            f"a transfer from station '{same[0]}' to itself; list the pairs as separate jobs",
+            file=file,
+            field=f"jobs[{i}].to",
+        )
+
+
+def load_jobs(
+    path: str | os.PathLike[str],
+    options: PlanOptions | None = None,
+    *,
+    allow_outside: bool = False,
+) -> list[Job]:
+    """Read, validate and expand a jobs file.
+
+    The cell path is taken from the jobs file's folder and must stay in it (as must the
+    files the cell names, in its own folder) unless ``allow_outside``.
+    """
     p = Path(path)
     data = read_yaml(p)
     if data is None:
         data = {}
     return expand_jobs(
-        validate_model(JobsFile, data, file=str(p)), base_dir=p.parent, file=str(p), options=options
+        validate_model(JobsFile, data, file=str(p)),
+        base_dir=p.parent,
+        file=str(p),
+        options=options,
+        allow_outside=allow_outside,
     )
 
 
@@ -364,7 +455,7 @@ _CELL_LOCK = threading.Lock()
 PLANS_RUN = 0
 
 
-def _load_cell(ref: str, h: str) -> Any:
+def _load_cell(ref: str, h: str, allow_outside: bool = False) -> Any:
     """The cell of ``(ref, hash)`` from this process's cache, loaded and precomputed once."""
     cached = _CELLS.get(h)
     if cached is not None:
@@ -385,7 +476,7 @@ def _load_cell(ref: str, h: str) -> Any:
                     file=ref,
                     field="cell",
                 )
-            cell = Workcell.from_yaml(ref)
+            cell = Workcell.from_yaml(ref, allow_outside=allow_outside)
         cell.collision_model  # noqa: B018 - precompute the cached grids
         _CELLS[h] = cell
         _CELL_LOADS[h] = _CELL_LOADS.get(h, 0) + 1
@@ -397,10 +488,10 @@ def cell_loads() -> dict[str, int]:
     return dict(_CELL_LOADS)
 
 
-def warm(ref: str, h: str) -> bool:
+def warm(ref: str, h: str, allow_outside: bool = False) -> bool:
     """Load a cell into this process's cache and load the compiled kernels (run on every
     worker before the tasks, so that no task pays for them)."""
-    cell = _load_cell(ref, h)
+    cell = _load_cell(ref, h, allow_outside)
     with contextlib.suppress(Exception):
         from cloudtraj.planning.api import PlanOptions, plan
 
@@ -447,7 +538,7 @@ def run_leg(leg: Leg) -> LegOutcome:
 
     t0 = time.perf_counter()
     try:
-        cell = _load_cell(leg.cell, leg.cell_hash)
+        cell = _load_cell(leg.cell, leg.cell_hash, leg.allow_outside)
         PLANS_RUN += 1
         res = plan(
             cell,
@@ -887,7 +978,7 @@ def plan_many(
     else:
         from distributed import as_completed
 
-        cells = {(leg.cell, leg.cell_hash) for leg in unique.values()}
+        cells = {(leg.cell, leg.cell_hash, leg.allow_outside) for leg in unique.values()}
         for c in cells:  # load the cell on every worker up front, once per process
             with contextlib.suppress(Exception):
                 client.run(warm, *c)
@@ -961,13 +1052,17 @@ def main_batch(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: Progress | None = None,
+    *,
+    allow_outside: bool = False,
 ) -> list[JobResult]:
     """Plan a jobs file into ``out`` (the CLI's ``cloudtraj batch``).
 
     ``scheduler``: the address of a running Dask scheduler; otherwise a local cluster of
     ``workers`` processes (default: one per CPU); ``workers=0`` plans serially in-process.
+    ``allow_outside``: see :func:`load_jobs`. Failed jobs are results (status "failed",
+    with the reason); the CLI exits 1 when there is any.
     """
-    jobs = load_jobs(jobs_path)
+    jobs = load_jobs(jobs_path, allow_outside=allow_outside)
     if workers == 0 and not scheduler:
         return plan_many(jobs, out=out, progress=progress)
     with local_client(workers, scheduler=scheduler) as client:

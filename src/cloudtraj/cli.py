@@ -1,16 +1,34 @@
 """The ``cloudtraj`` command line. Thin: it parses, calls the library, prints and writes.
 
-Exit codes: 0 success; 1 no feasible plan (the reason is printed); 2 bad input (one line
-naming the file and the field).
+Exit codes: 0 success; 1 no feasible plan, or a batch with a failed job (the reason is
+printed); 2 bad input (one line naming the file and the field, or the argument; nothing is
+written); 130 interrupted (Ctrl-C).
+
+Every argument is checked before any work starts (``--out`` included); the bounds below
+keep a mistyped number from turning into hours of search or gigabytes of memory.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+
+from cloudtraj._limits import (
+    MAX_CHECK_SAMPLES,
+    MAX_DT,
+    MAX_GENERATIONS,
+    MAX_POP_SIZE,
+    MAX_PROCESSES,
+    MAX_VIA,
+    MIN_DT,
+)
+
+PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
 
 app = typer.Typer(
     add_completion=False,
@@ -36,25 +54,86 @@ def _fail(code: int, msg: str) -> None:
 
 
 def _run(fn: Any) -> Any:
-    """Run a command body, mapping library errors to exit codes with no traceback."""
+    """Run a command body, mapping library errors to exit codes with no traceback.
+
+    An unexpected exception (a bug) exits 1 with its type and message; set
+    ``CLOUDTRAJ_DEBUG=1`` to see its traceback instead.
+    """
     from cloudtraj.errors import CloudtrajError, InputError, NoPlanError
 
     try:
         return fn()
+    except (typer.Exit, typer.Abort):
+        raise
+    except KeyboardInterrupt:
+        _fail(130, "interrupted")
     except InputError as exc:
         _fail(2, str(exc))
     except NoPlanError as exc:
         _fail(1, f"no plan: {exc}")
     except CloudtrajError as exc:
         _fail(1, str(exc))
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        _fail(2, f"{exc.filename}: {exc.strerror}")
+    except OSError as exc:
+        _fail(2, f"{exc.filename or ''}: {exc.strerror or exc}")
+    except Exception as exc:  # noqa: BLE001 - a bug: one line, not a traceback
+        if os.environ.get("CLOUDTRAJ_DEBUG"):
+            raise
+        _fail(1, f"internal error {type(exc).__name__}: {exc} (CLOUDTRAJ_DEBUG=1 shows where)")
 
 
-def _cell(path: str) -> Any:
+def _cell(path: str, allow_outside: bool = False) -> Any:
     from cloudtraj.workcell.cell import Workcell
 
-    return Workcell.demo() if path == "demo" else Workcell.from_yaml(path)
+    if path == "demo":
+        return Workcell.demo()
+    return Workcell.from_yaml(path, allow_outside=allow_outside)
+
+
+AllowOutside = Annotated[
+    bool,
+    typer.Option(
+        "--allow-outside",
+        help="Accept paths in the cell file outside its folder (absolute or '../').",
+    ),
+]
+
+
+def _bad(arg: str, msg: str, value: Any) -> None:
+    from cloudtraj.errors import InputError
+
+    raise InputError(msg, field=arg, value=value)
+
+
+def _int_in(arg: str, value: int | None, lo: int, hi: int) -> None:
+    if value is not None and not lo <= value <= hi:
+        _bad(arg, f"must be an integer in [{lo}, {hi}]", value)
+
+
+def _float_in(arg: str, value: float, lo: float, hi: float) -> None:
+    if not (math.isfinite(value) and lo <= value <= hi):
+        _bad(arg, f"must be a finite number in [{lo:g}, {hi:g}]", value)
+
+
+def _check_out_dir(out: Path, arg: str = "--out") -> None:
+    """``out`` is, or can be made, a writable folder: refuse before any work starts."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        _bad(arg, "is a file, not a folder", str(out))
+    q = p.absolute()
+    while not q.exists():
+        q = q.parent
+    if not q.is_dir():
+        _bad(arg, f"cannot make the folder: {q} is a file", str(out))
+    if not os.access(q, os.W_OK | os.X_OK):
+        _bad(arg, f"cannot write in {q}", str(out))
+
+
+def _check_out_file(out: Path, arg: str = "--out") -> None:
+    """``out`` can be written as a file (not a folder; its folder exists or can be made)."""
+    p = Path(out)
+    if p.is_dir():
+        _bad(arg, "is a folder, expected a file name", str(out))
+    _check_out_dir(p.parent if str(p.parent) else Path("."), arg)
 
 
 def _progress_bar(console: Any) -> Any:
@@ -86,16 +165,20 @@ def demo(
     def body() -> None:
         from cloudtraj.report.casestudy import run_case_study
 
+        _check_out_dir(out)
         cell = _cell("demo")
         console.print(f"[bold]{cell.name}[/]\n{cell.robot.describe()}")
-        with console.status("planning") as status:
-            study = run_case_study(
-                cell,
-                out,
-                quick=quick,
-                seed=seed,
-                progress=lambda m: status.update(f"planning: {m}"),
-            )
+        try:
+            with console.status("planning") as status:
+                study = run_case_study(
+                    cell,
+                    out,
+                    quick=quick,
+                    seed=seed,
+                    progress=lambda m: status.update(f"planning: {m}"),
+                )
+        except KeyboardInterrupt:
+            _demo_interrupted(out)
         from rich.table import Table
 
         from cloudtraj.report.casestudy import table_rows
@@ -129,6 +212,32 @@ def demo(
     _run(body)
 
 
+def _demo_interrupted(out: Path) -> None:
+    """Ctrl-C in the demo: keep the finished cases, write no report, exit 130.
+
+    ``run_case_study`` stops at the interrupted case without saving it and writes the report
+    files only after every case; report files left in ``out`` by an earlier run are removed
+    (they would describe other results). ``out/INTERRUPTED.txt`` lists the cases kept.
+    """
+    cases = out / "cases"
+    done = (
+        sorted(p.name for p in cases.iterdir() if (p / "plan.json").is_file())
+        if cases.is_dir()
+        else []
+    )
+    for name in ("report.md", "report.html", "results.json"):
+        (out / name).unlink(missing_ok=True)
+    if out.is_dir():
+        from cloudtraj._io import atomic_write_text
+
+        atomic_write_text(
+            out / "INTERRUPTED.txt",
+            "The demo was interrupted (Ctrl-C); no report was written.\n"
+            "Finished cases kept in cases/: " + (", ".join(done) or "none") + "\n",
+        )
+    _fail(130, f"interrupted; {len(done)} finished case(s) kept in {cases}, no report written")
+
+
 @app.command("plan")
 def plan_cmd(
     cell: CellArg,
@@ -156,6 +265,7 @@ def plan_cmd(
         int | None,
         typer.Option(help="Processes sharing the search (default: the allowed cores)."),
     ] = None,
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Plan one transfer; write plan.json, trajectory.csv, figures and viewer.html.
 
@@ -166,7 +276,26 @@ def plan_cmd(
     def body() -> None:
         from cloudtraj.planning.api import PlanOptions, plan
 
-        c = _cell(cell)
+        if profile not in PROFILES:
+            _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
+        if not (math.isfinite(alpha) and 0.0 <= alpha <= 1.0):
+            _bad("--alpha", "alpha must lie in [0, 1] (0: smoothest, 1: fastest)", alpha)
+        _int_in("--via", via, 1 if profile == "bspline" else 0, MAX_VIA)
+        _int_in("--pop-size", pop_size, 2, MAX_POP_SIZE)
+        _int_in("--generations", generations, 1, MAX_GENERATIONS)
+        _float_in("--dt", dt, MIN_DT, MAX_DT)
+        _int_in("--processes", processes, 1, MAX_PROCESSES)
+        if orientation not in ("slerp", "joint"):
+            _bad("--orientation", "expected slerp or joint", orientation)
+        if lead not in ("wrist", "flange", "tcp"):
+            _bad("--lead", "expected wrist, flange or tcp", lead)
+        if from_ == to:
+            _bad("--to", "is the start station: a transfer needs two different stations", to)
+        _check_out_dir(out)
+        c = _cell(cell, allow_outside)
+        for arg, name in (("--from", from_), ("--to", to)):
+            if name not in c.stations:
+                _bad(arg, f"no station named '{name}'; the cell has {', '.join(c.stations)}", name)
         opts = PlanOptions(
             pop_size=pop_size, generations=generations, dt=dt, orientation=orientation, lead=lead
         )
@@ -222,6 +351,7 @@ def check(
     traj: Annotated[
         Path, typer.Argument(help="CSV with columns t, q1..q6 (rad), optionally more.")
     ],
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Check a joint trajectory against the limits and collisions (1 ms resampling).
 
@@ -233,15 +363,26 @@ def check(
         import numpy as np
         from scipy.interpolate import make_interp_spline
 
+        from cloudtraj.errors import InputError
         from cloudtraj.planning.verify import verify
         from cloudtraj.report.export import read_joint_csv
 
-        c = _cell(cell)
         t, q = read_joint_csv(traj)
+        if len(t) < 2:
+            raise InputError(
+                f"holds {len(t)} row: a trajectory needs at least 2 (t, q1..qn) rows",
+                file=str(traj),
+            )
+        if not (t[-1] - t[0]) / 0.001 <= MAX_CHECK_SAMPLES:
+            raise InputError(
+                f"spans {t[-1] - t[0]:.6g} s: more than {MAX_CHECK_SAMPLES:,} samples at 1 ms "
+                f"(at most {MAX_CHECK_SAMPLES * 0.001:g} s)",
+                file=str(traj),
+                field="t",
+            )
+        c = _cell(cell, allow_outside)
         n = c.robot.n_joints
         if q.shape[1] < n:
-            from cloudtraj.errors import InputError
-
             raise InputError(
                 f"needs {n} joint columns q1..q{n}, found {q.shape[1]}", file=str(traj)
             )
@@ -278,27 +419,19 @@ def export(
 
     def body() -> None:
         from cloudtraj.errors import InputError
+        from cloudtraj.planning.result import read_plan_files
         from cloudtraj.report import export as ex
 
         if format not in ("rapid", "ros", "csv"):
             raise InputError("expected rapid, ros or csv", field="--format", value=format)
-        csv_path = plan_json.parent / "trajectory.csv"
-        if not plan_json.is_file():
-            raise InputError("file not found", file=str(plan_json))
-        import json
-
-        try:
-            meta = json.loads(plan_json.read_text())
-        except json.JSONDecodeError as exc:
-            raise InputError(f"not valid JSON: {exc}", file=str(plan_json)) from None
-        if not csv_path.is_file():
-            raise InputError("the plan's trajectory.csv is missing beside it", file=str(csv_path))
-        data = ex.read_trajectory_csv(csv_path)
+        suffix = {"rapid": ".mod", "ros": ".yaml", "csv": ".csv"}[format]
+        dest = out or plan_json.with_name(f"plan_{format}{suffix}")
+        _check_out_file(dest)
+        # everything is read and checked before any writer runs
+        meta, data = read_plan_files(plan_json)
         t, q = data["t"], data["q"]
         n = q.shape[1]
         qd, qdd = data.get("qd"), data.get("qdd")
-        suffix = {"rapid": ".mod", "ros": ".yaml", "csv": ".csv"}[format]
-        dest = out or plan_json.with_name(f"plan_{format}{suffix}")
         if format == "rapid":
             ex.to_rapid(dest, t, q)
         elif format == "ros":
@@ -314,6 +447,7 @@ def export(
 def cell_cmd(
     cell: CellArg,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cell_out"),
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Draw a cell (top and isometric maps, viewer) and check its stations before planning.
 
@@ -328,7 +462,8 @@ def cell_cmd(
         from cloudtraj.report.casestudy import scene_clouds
         from cloudtraj.report.viewer import write_viewer
 
-        c = _cell(cell)
+        _check_out_dir(out)
+        c = _cell(cell, allow_outside)
         console.print(repr(c))
         q0 = c.station_q(next(iter(c.stations)))
         clouds = scene_clouds(c, q0)
@@ -417,10 +552,14 @@ def batch(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("batch_out"),
     scheduler: Annotated[str | None, typer.Option(help="Address of a Dask scheduler.")] = None,
     workers: Annotated[
-        int | None, typer.Option(help="Local worker processes (default: cores).")
+        int | None, typer.Option(help="Local worker processes (default: cores; 0: serial).")
     ] = None,
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Run many plans on a Dask cluster (local by default) and write a summary.
+
+    Exits 1 when any job failed (each failure is printed), 0 otherwise (infeasible plans
+    are results, not failures).
 
     Example: [bold]cloudtraj batch jobs.yaml --out batch_out --workers 2[/]
     """
@@ -429,19 +568,39 @@ def batch(
     def body() -> None:
         from cloudtraj.batch import main_batch
 
-        results = main_batch(jobs, out, scheduler=scheduler, workers=workers)
+        _int_in("--workers", workers, 0, MAX_PROCESSES)
+        _check_out_dir(out)
+        results = main_batch(
+            jobs, out, scheduler=scheduler, workers=workers, allow_outside=allow_outside
+        )
         bad = [r for r in results if getattr(r, "status", "") == "failed"]
+        for r in bad:
+            console.print(f"  FAILED {r.name}: {r.reason}", soft_wrap=True)
         console.print(f"{len(results)} jobs, {len(bad)} failed; wrote {out}/summary.md")
+        if bad:
+            _fail(1, f"{len(bad)} of {len(results)} jobs failed (listed above)")
 
     _run(body)
 
 
-def main() -> None:
-    """Console-script entry point."""
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: exits 0, 1, 2 (bad input, one line) or 130 (Ctrl-C)."""
+    import click
+
     try:
-        app()
-    except KeyboardInterrupt:
+        rv = app(args=argv, standalone_mode=False)
+    except click.UsageError as exc:  # a wrong option or value, found by the parser
+        from rich.console import Console
+
+        hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+        msg = exc.format_message().replace("\n", " ")
+        Console(stderr=True, highlight=False).print(
+            f"[bold red]error:[/] {msg}{hint}", soft_wrap=True
+        )
+        sys.exit(2)
+    except (KeyboardInterrupt, click.Abort):
         sys.exit(130)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":

@@ -21,10 +21,28 @@ from numpy.typing import ArrayLike, NDArray
 from cloudtraj._validate import as_float_array, positive_float
 from cloudtraj.errors import InputError, UnitsWarning
 
-__all__ = ["PointCloud", "MM_EXTENT_WARN_M"]
+__all__ = ["PointCloud", "MM_EXTENT_WARN_M", "MAX_CLOUD_POINTS"]
 
 #: A cloud whose largest bounding-box side exceeds this (m) triggers a UnitsWarning.
 MM_EXTENT_WARN_M = 50.0
+
+#: The most points a sampled primitive or mesh may have. The samplers compute the count
+#: from the size and the spacing first and refuse larger clouds before allocating anything
+#: (a 1 km box at 3 cm would need 7e9 points, about 160 GB).
+MAX_CLOUD_POINTS = 5_000_000
+
+
+def _check_count(n: float, what: str, spacing: float, file: str | None = None) -> None:
+    """Refuse a sampled cloud of ``n`` points (a float: it may be huge) above the cap."""
+    if not n <= MAX_CLOUD_POINTS:  # also catches inf and NaN
+        shown = f"{n:.3g}" if math.isfinite(n) else "an unbounded number of"
+        raise InputError(
+            f"sampling this {what} at spacing {spacing:g} m would take {shown} points, more "
+            f"than the cap of {MAX_CLOUD_POINTS:,} per cloud; use a larger spacing or a "
+            "smaller shape (or set scale: 0.001 for a file in millimetres)",
+            file=file,
+        )
+
 
 _CLOUD_SUFFIXES = (".ply", ".pcd", ".xyz", ".txt", ".csv", ".npy")
 _MESH_SUFFIXES = (".stl", ".obj", ".ply")
@@ -232,6 +250,8 @@ class PointCloud:
             raise InputError("box size must be positive along x, y and z (m)", value=s.tolist())
         h = _positive(spacing, "spacing")
         T = _pose(pose)
+        n = [max(2.0, float(v) / h + 1.0) for v in s]  # floats: never overflow
+        _check_count(2.0 * (n[0] * n[1] + n[1] * n[2] + n[0] * n[2]), "box", h)
         axes = [np.linspace(-v / 2, v / 2, max(2, math.ceil(v / h - 1e-9) + 1)) for v in s]
         faces = []
         for a in range(3):
@@ -276,6 +296,9 @@ class PointCloud:
         if axis not in ("x", "y", "z"):
             raise InputError("axis must be 'x', 'y' or 'z'", value=axis)
         T = _pose(pose)
+        # mantle rings x points per ring, plus two caps of about pi r^2 / h^2 points
+        fa, fz, fr = max(8.0, 2 * math.pi * r / h + 1), max(2.0, L / h + 1), max(2.0, r / h + 1)
+        _check_count(fa * fz + 2.0 * fr * fa, "cylinder", h)
         n_ang = max(8, math.ceil(2 * math.pi * r / h - 1e-9))
         ang = np.arange(n_ang) * (2 * math.pi / n_ang)
         zs = np.linspace(-L / 2, L / 2, max(2, math.ceil(L / h - 1e-9) + 1))
@@ -313,6 +336,7 @@ class PointCloud:
         r = _positive(radius, "radius")
         h = _positive(spacing, "spacing")
         T = _pose(pose)
+        _check_count(4 * math.pi * (r / h) ** 2 / 0.8, "sphere", h)
         n = max(12, math.ceil(4 * math.pi * r * r / (0.8 * h * h)))
         i = np.arange(n) + 0.5
         z = 1 - 2 * i / n
@@ -352,7 +376,10 @@ class PointCloud:
             raise InputError("mesh has no faces", file=src)
         if not np.isfinite(verts).all():
             raise InputError("mesh vertices contain NaN or inf", file=src)
+        if faces.min() < 0 or faces.max() >= len(verts):
+            raise InputError("mesh faces index missing vertices", file=src)
         tris = verts[faces]
+        _check_mesh_work(tris, 0.6 * h, h, src)
         samples = np.concatenate([verts, _subdivide_vertices(tris, 0.6 * h)])
         kept = _greedy_thin(np.ascontiguousarray(samples), 0.65 * h)
         return PointCloud(samples[kept], source=src)
@@ -462,10 +489,123 @@ class PointCloud:
             raise
 
 
+def _check_mesh_work(tris: NDArray[np.float64], max_edge: float, h: float, src: str | None) -> None:
+    """Refuse a mesh whose sampling would exceed the point cap, before subdividing.
+
+    Bisection to edges <= ``max_edge`` leaves about ``4 area / max_edge^2`` triangles per
+    triangle (at least one, and at least ``2 L / max_edge`` for a sliver of longest edge L);
+    the thinned cloud keeps about one point per ``(0.65 h)^2`` of area.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        e = np.linalg.norm(tris - np.roll(tris, 1, axis=1), axis=2)
+        area = 0.5 * np.linalg.norm(
+            np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1
+        )
+        leaves = np.maximum(
+            1.0, np.maximum(4.0 * area / max_edge**2, 2.0 * e.max(axis=1) / max_edge)
+        )
+        raw = 3.0 * float(leaves.sum())
+        kept = float(area.sum()) / (0.65 * h) ** 2
+    _check_count(kept, "mesh", h, src)
+    # the subdivision holds every leaf's three vertices before thinning: allow 4x the cap
+    if not raw <= 4.0 * MAX_CLOUD_POINTS:
+        raise InputError(
+            f"sampling this mesh at spacing {h:g} m would subdivide it into {raw:.3g} vertices "
+            f"before thinning, more than {4 * MAX_CLOUD_POINTS:,} (4x the cap of points per "
+            "cloud); use a larger spacing or a coarser mesh (or set scale: 0.001 for a file in "
+            "millimetres)",
+            file=src,
+        )
+
+
 # ---------------------------------------------------------------------- readers
+def _header_lines(p: Path, end: bytes, limit: int = 200) -> tuple[list[str], int]:
+    """The header lines of a PLY/PCD file up to the line starting with ``end``, and the
+    byte offset of the data after it."""
+    lines: list[str] = []
+    offset = 0
+    with open(p, "rb") as f:
+        for raw in f:
+            offset += len(raw)
+            line = raw.decode("ascii", errors="replace").strip()
+            lines.append(line)
+            if line.startswith(end.decode()):
+                return lines, offset
+            if len(lines) >= limit:
+                break
+    raise InputError(
+        f"header has no '{end.decode()}' line within its first {limit} lines", file=str(p)
+    )
+
+
+_PLY_SIZES = {
+    "char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2,
+    "uint16": 2, "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
+    "double": 8, "float64": 8,
+}  # fmt: skip
+
+
+def _ply_header(p: Path) -> tuple[list[tuple[str, int, int | None]], str, int]:
+    """PLY header: elements (name, count, row bytes or None with list properties), the
+    format and the data offset."""
+    lines, offset = _header_lines(p, b"end_header")
+    if not lines or lines[0] != "ply":
+        raise InputError("not a PLY file (no 'ply' magic line)", file=str(p))
+    fmt = ""
+    elements: list[tuple[str, int, int | None]] = []
+    for line in lines[1:]:
+        w = line.split()
+        if not w:
+            continue
+        try:
+            if w[0] == "format":
+                fmt = w[1]
+            elif w[0] == "element":
+                elements.append((w[1], int(w[2]), 0))
+            elif w[0] == "property" and elements:
+                name, count, size = elements[-1]
+                if w[1] == "list" or size is None:
+                    elements[-1] = (name, count, None)
+                else:
+                    elements[-1] = (name, count, size + _PLY_SIZES[w[1]])
+        except (IndexError, ValueError, KeyError):
+            raise InputError(f"bad PLY header line {line[:60]!r}", file=str(p)) from None
+    if any(c < 0 for _, c, _ in elements):
+        raise InputError("PLY header has a negative element count", file=str(p))
+    return elements, fmt, offset
+
+
+def _check_ply(p: Path) -> int | None:
+    """Check a PLY file's body against its header; return the header's vertex count."""
+    elements, fmt, offset = _ply_header(p)
+    nvert = next((c for n, c, _ in elements if n == "vertex"), None)
+    body = p.stat().st_size - offset
+    if fmt == "ascii":
+        with open(p, "rb") as f:
+            f.seek(offset)
+            rows = sum(1 for ln in f if ln.strip())
+        want = sum(c for _, c, _ in elements)
+        if rows != want:
+            declared = ", ".join(f"{c} {n}" for n, c, _ in elements)
+            raise InputError(
+                f"PLY header declares {want} data rows ({declared}) but the file holds {rows}",
+                file=str(p),
+            )
+    elif all(size is not None for _, _, size in elements):
+        want = sum(c * (size or 0) for _, c, size in elements)
+        if body != want:
+            raise InputError(
+                f"PLY header declares {want} bytes of data, the file holds {body} "
+                "(truncated or wrong counts)",
+                file=str(p),
+            )
+    return nvert
+
+
 def _read_ply(p: Path, spacing: float | None) -> NDArray[np.float64] | PointCloud:
     import trimesh
 
+    nvert = _check_ply(p)
     obj = trimesh.load(str(p), process=False)
     if isinstance(obj, trimesh.Trimesh) and len(obj.faces) > 0:
         if spacing is None:
@@ -477,12 +617,82 @@ def _read_ply(p: Path, spacing: float | None) -> NDArray[np.float64] | PointClou
     verts = getattr(obj, "vertices", None)
     if verts is None:
         raise InputError(f"PLY file holds no vertices; {_EXPECTED}", file=str(p))
+    if nvert is not None and len(verts) != nvert:
+        raise InputError(
+            f"PLY header declares {nvert} vertices but {len(verts)} were read", file=str(p)
+        )
     return np.asarray(verts, dtype=np.float64)
+
+
+def _check_pcd(p: Path) -> None:
+    """Check a PCD file's body against its header (POINTS, WIDTH x HEIGHT, data size)."""
+    import struct
+
+    lines, offset = _header_lines(p, b"DATA")
+    head: dict[str, list[str]] = {}
+    for line in lines:
+        w = line.split()
+        if w and not w[0].startswith("#"):
+            head[w[0].upper()] = w[1:]
+    try:
+        points = int(head["POINTS"][0]) if "POINTS" in head else None
+        width, height = int(head["WIDTH"][0]), int(head.get("HEIGHT", ["1"])[0])
+        sizes = [int(v) for v in head["SIZE"]]
+        counts = [int(v) for v in head.get("COUNT", ["1"] * len(sizes))]
+        data = head["DATA"][0].lower()
+    except (KeyError, IndexError, ValueError):
+        raise InputError(
+            "PCD header lacks a valid WIDTH, HEIGHT, SIZE or DATA line", file=str(p)
+        ) from None
+    if points is None:
+        points = width * height
+    if width * height != points or points < 0:
+        raise InputError(
+            f"PCD header says POINTS {points} but WIDTH x HEIGHT = {width} x {height}",
+            file=str(p),
+        )
+    row = sum(s * c for s, c in zip(sizes, counts, strict=False))
+    body = p.stat().st_size - offset
+    if data == "ascii":
+        with open(p, "rb") as f:
+            f.seek(offset)
+            rows = sum(1 for ln in f if ln.strip())
+        if rows != points:
+            raise InputError(
+                f"PCD header says POINTS {points} but the file holds {rows} data rows",
+                file=str(p),
+            )
+    elif data == "binary":
+        if body != points * row:
+            raise InputError(
+                f"PCD header says POINTS {points} ({points * row} bytes of data) but the "
+                f"file holds {body} bytes (truncated or wrong count)",
+                file=str(p),
+            )
+    elif data == "binary_compressed":
+        with open(p, "rb") as f:
+            f.seek(offset)
+            sz = f.read(8)
+        if len(sz) < 8:
+            raise InputError("PCD compressed data is truncated (no size words)", file=str(p))
+        packed, unpacked = struct.unpack("<II", sz)
+        if unpacked != points * row or body - 8 < packed:
+            raise InputError(
+                f"PCD header says POINTS {points} ({points * row} bytes) but the compressed "
+                f"block holds {unpacked} bytes in {body - 8} of {packed} (truncated or wrong "
+                "count)",
+                file=str(p),
+            )
+    else:
+        raise InputError(
+            f"PCD DATA {data!r} is not ascii, binary or binary_compressed", file=str(p)
+        )
 
 
 def _read_pcd(p: Path) -> NDArray[np.float64]:
     import pypcd4
 
+    _check_pcd(p)
     pc = pypcd4.PointCloud.from_path(p)
     fields = tuple(pc.fields)
     if not all(k in fields for k in ("x", "y", "z")):

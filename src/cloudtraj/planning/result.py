@@ -137,3 +137,93 @@ class PlanResult:
         t, s = self.sampled()
         to_csv(out / "trajectory.csv", t, s.q, s.qd, s.qdd, s.qddd)
         return out / "plan.json", out / "trajectory.csv"
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def read_plan_json(path: str | Path) -> dict[str, Any]:
+    """Read and check a ``plan.json`` written by :meth:`PlanResult.save`.
+
+    Returns
+    -------
+    dict — the plan's fields.
+
+    Raises
+    ------
+    InputError
+        Naming the file and the field: a missing or unreadable file, not JSON, NaN or
+        Infinity anywhere, not an object, or a missing or wrong ``profile``,
+        ``execution_time_s`` or ``status``.
+    """
+    from cloudtraj.errors import InputError
+
+    p = Path(path)
+    file = str(p)
+    if not p.is_file():
+        raise InputError("file not found", file=file)
+    try:
+        meta = json.loads(p.read_text(encoding="utf-8"), parse_constant=_no_constant)
+    except UnicodeDecodeError:
+        raise InputError("not UTF-8 text", file=file) from None
+    except ValueError as exc:  # JSONDecodeError is a ValueError
+        raise InputError(f"not a valid plan JSON: {exc}", file=file) from None
+    if not isinstance(meta, dict):
+        raise InputError(
+            f"expected a JSON object (as 'cloudtraj plan' writes), got {type(meta).__name__}",
+            file=file,
+        )
+    if not isinstance(meta.get("profile"), str):
+        raise InputError("expected the profile's name", file=file, field="profile")
+    if meta.get("status") not in [s.value for s in PlanStatus]:
+        raise InputError(
+            "expected feasible, infeasible or interrupted",
+            file=file,
+            field="status",
+            value=meta.get("status"),
+        )
+    T = meta.get("execution_time_s")
+    if isinstance(T, bool) or not isinstance(T, (int, float)) or not 0 < T < 1e6:
+        raise InputError(
+            "expected a positive duration in seconds", file=file, field="execution_time_s", value=T
+        )
+    return meta
+
+
+def read_plan_files(path: str | Path) -> tuple[dict[str, Any], dict[str, Array]]:
+    """Read and cross-check a ``plan.json`` and the ``trajectory.csv`` beside it.
+
+    Returns
+    -------
+    meta : dict — :func:`read_plan_json`'s fields.
+    blocks : dict — :func:`cloudtraj.report.export.read_trajectory_csv`'s ``t`` (K,) s,
+        ``q`` (K, n) rad and the derivative blocks present; at least 2 rows, ending at the
+        plan's ``execution_time_s``.
+
+    Raises
+    ------
+    InputError
+        As :func:`read_plan_json`, a missing or bad CSV, fewer than 2 rows, or a CSV that
+        does not span the plan's duration.
+    """
+    from cloudtraj.errors import InputError
+    from cloudtraj.report.export import read_trajectory_csv
+
+    meta = read_plan_json(path)
+    csv_path = Path(path).parent / "trajectory.csv"
+    if not csv_path.is_file():
+        raise InputError("the plan's trajectory.csv is missing beside it", file=str(csv_path))
+    data = read_trajectory_csv(csv_path)
+    t = data["t"]
+    if len(t) < 2:
+        raise InputError(f"holds {len(t)} row; a trajectory needs at least 2", file=str(csv_path))
+    T = float(meta["execution_time_s"])
+    if abs(t[0]) > 1e-9 or abs(t[-1] - T) > 1e-6 * max(1.0, T):
+        raise InputError(
+            f"spans {t[0]:.6g}..{t[-1]:.6g} s but plan.json says execution_time_s {T:.6g}: "
+            "the two files are not of the same plan",
+            file=str(csv_path),
+            field="t",
+        )
+    return meta, data

@@ -239,6 +239,12 @@ def plan_figures(
     return files
 
 
+def _stop_if_interrupted(res: Any) -> None:
+    """A plan cut short by Ctrl-C stops the study: it is not saved, and no report follows."""
+    if getattr(res, "status", None) == "interrupted":
+        raise KeyboardInterrupt
+
+
 def run_case_study(
     cell: Any,
     out: Path,
@@ -249,7 +255,11 @@ def run_case_study(
     goal: str = "M2",
     progress: Callable[[str], None] | None = None,
 ) -> CaseStudy:
-    """Plan every case, write the tables, the figures, report.md/html and viewer.html."""
+    """Plan every case, write the tables, the figures, report.md/html and viewer.html.
+
+    Ctrl-C raises KeyboardInterrupt: the cases finished so far stay in ``out/cases``, the
+    interrupted one is not saved, and no results.json or report is written.
+    """
     from cloudtraj.planning.api import PlanOptions, plan
     from cloudtraj.report import figures
 
@@ -272,12 +282,14 @@ def run_case_study(
         seed=seed,
         options=replace(opts, collision=False),
     )
+    _stop_if_interrupted(original)
     original.save(out / "cases" / "original")
     cases: dict[tuple[str, float], Any] = {}
     for prof in VIA_PROFILES:
         for a in ALPHAS:
             say(f"{prof}, alpha = {a}")
             r = plan(cell, start, goal, profile=prof, alpha=a, n_via=4, seed=seed, options=opts)
+            _stop_if_interrupted(r)
             r.save(out / "cases" / f"{prof}_a{a}")
             cases[(prof, a)] = r
     say("time-jerk Pareto front (NSGA-II, B-spline)")
@@ -292,6 +304,7 @@ def run_case_study(
         pareto=True,
         options=opts,
     )
+    _stop_if_interrupted(front)
     study = CaseStudy(original, cases, front, [])
     study.comparisons = comparisons(study)
     rows = table_rows(study)

@@ -10,8 +10,10 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
@@ -26,6 +28,17 @@ from cloudtraj.errors import InputError, UnitsWarning
 from cloudtraj.robot.model import Robot
 
 Array = NDArray[np.float64]
+
+#: The finest ``collision.spacing`` a cell file may ask for, m. Finer sampling multiplies
+#: the points of every body and machine (1e-4 m would give 10^5 times the points of the
+#: default 0.03 m and never finish); the loader refuses it (the schema keeps its own bound).
+MIN_SPACING_M = 0.002
+#: Every geometry point and station of a cell lies within this distance of the cell origin
+#: along each axis, m (a far-off part would make the collision grids absurd).
+MAX_COORD_M = 1000.0
+#: A cloud or mesh file whose largest bounding-box side (after ``scale``) exceeds this, m,
+#: is refused as being in millimetres (the error suggests ``scale: 0.001``).
+MM_EXTENT_M = 50.0
 
 
 def pose_matrix(xyz: Any, rpy_deg: Any = (0.0, 0.0, 0.0)) -> Array:
@@ -135,14 +148,32 @@ class Workcell:
             return cls.from_yaml(path)
 
     @classmethod
-    def from_yaml(cls, path: str | os.PathLike[str], *, validate: bool = True) -> Workcell:
+    def from_yaml(
+        cls,
+        path: str | os.PathLike[str],
+        *,
+        validate: bool = True,
+        allow_outside: bool = False,
+    ) -> Workcell:
         """Load and check a cell file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The cell YAML file.
+        validate : bool
+            Check that every station is reachable and collision-free.
+        allow_outside : bool
+            Accept file paths (robot model, meshes, clouds) outside the cell file's folder,
+            absolute or ``../``. By default they are refused: relative paths are taken from
+            the cell file's folder and must stay in it.
 
         Raises
         ------
         InputError
-            A wrong field (named with its path), an unreadable geometry file, a station the
-            robot cannot reach, or a station where the robot is already in collision.
+            A wrong field (named with its path), an unreadable geometry file, a file outside
+            the cell's folder, too fine a spacing or too many points, a station the robot
+            cannot reach, or a station where the robot is already in collision.
         """
         from cloudtraj.workcell.schema import CellSpec
 
@@ -150,17 +181,32 @@ class Workcell:
         folder = Path(path).resolve().parent
         spec = load_yaml_model(CellSpec, path)
         sp = spec.collision.spacing
+        if not sp >= MIN_SPACING_M:
+            raise InputError(
+                f"must be >= {MIN_SPACING_M:g} m (finer sampling would take too many points)",
+                file=file,
+                field="collision.spacing",
+                value=sp,
+            )
         r = spec.robot
+        out = allow_outside
         if r.urdf is not None:
-            robot = Robot.from_urdf(_resolve(folder, r.urdf, file, "robot.urdf"))
+            urdf = _resolve(folder, r.urdf, file, "robot.urdf", out)
+            with _at(file, "robot.urdf", nest=True):
+                robot = Robot.from_urdf(urdf)
         elif r.model in (None, "irb6640", "irb6640-235"):
             robot = Robot.irb6640()
         else:
-            robot = Robot.from_yaml(_resolve(folder, r.model, file, "robot.model"))
+            model = _resolve(folder, r.model, file, "robot.model", out)
+            with _at(file, "robot.model", nest=True):
+                robot = Robot.from_yaml(model)
         t = spec.tool
-        tool_cloud = (
-            _geometry(t.geometry, sp, folder, file, "tool.geometry") if t.geometry else None
-        )
+        with _at(file, "tool.geometry"):
+            tool_cloud = (
+                _geometry(t.geometry, sp, folder, file, "tool.geometry", out)
+                if t.geometry
+                else None
+            )
         tool = Tool(
             name=t.name,
             tcp=pose_matrix(t.tcp.xyz, t.tcp.rpy_deg),
@@ -171,10 +217,12 @@ class Workcell:
         )
         machines = []
         for i, m in enumerate(spec.machines):
-            local = _geometry(m.geometry, sp, folder, file, f"machines[{i}].geometry")
-            machines.append(
-                Machine(m.name, local.transform(pose_matrix(m.pose.xyz, m.pose.rpy_deg)))
-            )
+            with _at(file, f"machines[{i}].geometry"):
+                local = _geometry(m.geometry, sp, folder, file, f"machines[{i}].geometry", out)
+            with _at(file, f"machines[{i}].pose"):
+                placed = local.transform(_finite_pose(m.pose, file, f"machines[{i}].pose"))
+            _check_coords(placed, file, f"machines[{i}]")
+            machines.append(Machine(m.name, placed))
         stations = {}
         mnames = [m.name for m in spec.machines]
         for i, s in enumerate(spec.stations):
@@ -185,13 +233,34 @@ class Workcell:
                     file=file,
                     field=f"stations[{i}].machine",
                 )
-            T = pose_matrix(s.tcp.xyz, s.tcp.rpy_deg)
+            T = _finite_pose(s.tcp, file, f"stations[{i}].tcp")
             T[:3, 3] += np.asarray(s.approach)
+            if not np.all(np.abs(T[:3, 3]) <= MAX_COORD_M):
+                raise InputError(
+                    f"the station (tcp + approach) must lie within {MAX_COORD_M:g} m of the "
+                    "cell origin along each axis",
+                    file=file,
+                    field=f"stations[{i}]",
+                    value=T[:3, 3].tolist(),
+                )
             stations[s.name] = Station(s.name, s.machine, T)
+        base = _finite_pose(r.base, file, "robot.base")
+        if not np.all(np.abs(base[:3, 3]) <= MAX_COORD_M):
+            raise InputError(
+                f"must lie within {MAX_COORD_M:g} m of the cell origin along each axis",
+                file=file,
+                field="robot.base.xyz",
+                value=list(r.base.xyz),
+            )
+        with _at(file, "tool"):
+            _finite_pose(t.tcp, file, "tool.tcp")
+            for k, v in (("mass", [t.mass]), ("com", t.com), ("inertia", t.inertia or [])):
+                if not np.all(np.isfinite(np.asarray(v, dtype=float))):
+                    raise InputError("must be finite", field=k, value=v)
         cell = cls(
             name=spec.name,
             robot=robot,
-            base=pose_matrix(r.base.xyz, r.base.rpy_deg),
+            base=base,
             tool=tool,
             machines=machines,
             stations=stations,
@@ -201,7 +270,8 @@ class Workcell:
             resolution=spec.collision.resolution,
         )
         if validate:
-            cell.validate(file)
+            with _at(file, "stations"):
+                cell.validate(file)
         return cell
 
     def validate(self, file: str | None = None) -> None:
@@ -435,44 +505,150 @@ class Workcell:
         )
 
 
-def _resolve(folder: Path, name: str, file: str, field: str) -> Path:
+@contextlib.contextmanager
+def _at(file: str, field: str, nest: bool = False) -> Iterator[None]:
+    """Give an InputError raised inside (by a lower layer, which knows neither the cell
+    file nor the field) the cell file and ``field``; errors that name them pass as they
+    are, unless ``nest``: then the inner error (naming another file) becomes the reason."""
+    try:
+        yield
+    except InputError as exc:
+        if nest and exc.file != file:
+            raise InputError(str(exc), file=file, field=field) from None
+        if exc.file is not None and exc.field is not None:
+            raise
+        inner = exc.field if exc.file is None and exc.field else None
+        where = f"{field}.{inner}" if inner else field
+        reason = exc.reason if exc.file is None else f"{exc.file}: {exc.reason}"
+        raise InputError(reason, file=file, field=where, value=exc.value) from None
+
+
+def _finite_pose(pose: Any, file: str, field: str) -> Array:
+    """The (4, 4) matrix of a PoseSpec, refusing non-finite or overflowing values."""
+    with np.errstate(all="ignore"):
+        for k in ("xyz", "rpy_deg"):
+            v = np.asarray(getattr(pose, k), dtype=float)
+            if not np.all(np.isfinite(v)):
+                raise InputError(
+                    "must be finite", file=file, field=f"{field}.{k}", value=v.tolist()
+                )
+        if not np.all(np.abs(pose.xyz) <= MAX_COORD_M):
+            raise InputError(
+                f"must lie within {MAX_COORD_M:g} m of the origin along each axis",
+                file=file,
+                field=f"{field}.xyz",
+                value=list(pose.xyz),
+            )
+        return pose_matrix(pose.xyz, pose.rpy_deg)
+
+
+def _check_coords(cloud: Any, file: str, field: str) -> None:
+    lo, hi = cloud.bounds
+    far = float(max(np.max(np.abs(lo)), np.max(np.abs(hi))))
+    if not far <= MAX_COORD_M:
+        raise InputError(
+            f"geometry reaches {far:.3g} m from the origin; every point must lie within "
+            f"{MAX_COORD_M:g} m along each axis (a file in millimetres? set scale: 0.001)",
+            file=file,
+            field=field,
+        )
+
+
+def _resolve(folder: Path, name: str, file: str, field: str, allow_outside: bool = False) -> Path:
+    """The path of a file named in a cell file: relative paths are taken from the cell
+    file's folder; a path outside that folder (absolute, ``../`` or through a symbolic
+    link) is refused unless ``allow_outside``. Nothing is read here."""
     p = Path(name)
     p = p if p.is_absolute() else folder / p
+    if not allow_outside:
+        try:
+            inside = p.resolve().is_relative_to(folder)
+        except (OSError, RuntimeError):
+            inside = False
+        if not inside:
+            raise InputError(
+                f"is outside the cell file's folder {folder}; paths in a cell file are taken "
+                "from its folder and must stay in it (pass --allow-outside, or "
+                "allow_outside=True to Workcell.from_yaml, to allow it)",
+                file=file,
+                field=field,
+                value=name,
+            )
     if not p.is_file():
         raise InputError("file not found", file=file, field=field, value=str(p))
     return p
 
 
-def _geometry(parts: Any, spacing: float, folder: Path, file: str, field: str) -> Any:
-    """Sample a list of PartSpec into one PointCloud in the owner's frame."""
-    from cloudtraj.geometry.pointcloud import PointCloud
+def _geometry(
+    parts: Any,
+    spacing: float,
+    folder: Path,
+    file: str,
+    field: str,
+    allow_outside: bool = False,
+) -> Any:
+    """Sample a list of PartSpec into one PointCloud in the owner's frame.
+
+    Raises InputError naming ``file`` and the part's field for a non-finite pose, a part
+    whose sampling would exceed :data:`~cloudtraj.geometry.pointcloud.MAX_CLOUD_POINTS`,
+    a file outside the cell's folder, or a cloud or mesh whose extent (after its
+    ``scale``) exceeds :data:`MM_EXTENT_M` (in millimetres: the message suggests
+    ``scale: 0.001``).
+    """
+    from cloudtraj.geometry.pointcloud import MAX_CLOUD_POINTS, PointCloud
 
     clouds = []
     for i, part in enumerate(parts):
         where = f"{field}[{i}]"
         if part.box is not None:
-            P = pose_matrix(part.box.pose.xyz, part.box.pose.rpy_deg)
-            clouds.append(PointCloud.box(part.box.size, spacing, P))
+            P = _finite_pose(part.box.pose, file, where + ".box.pose")
+            with _at(file, where + ".box"):
+                clouds.append(PointCloud.box(part.box.size, spacing, P))
         elif part.cylinder is not None:
             c = part.cylinder
-            P = pose_matrix(c.pose.xyz, c.pose.rpy_deg)
-            clouds.append(PointCloud.cylinder(c.radius, c.length, spacing, P, axis=c.axis))
+            P = _finite_pose(c.pose, file, where + ".cylinder.pose")
+            with _at(file, where + ".cylinder"):
+                clouds.append(PointCloud.cylinder(c.radius, c.length, spacing, P, axis=c.axis))
         else:
             fs = part.mesh if part.mesh is not None else part.cloud
             assert fs is not None  # guaranteed by the schema
-            path = _resolve(folder, fs.path, file, where + (".mesh" if part.mesh else ".cloud"))
+            kind = ".mesh" if part.mesh else ".cloud"
+            path = _resolve(folder, fs.path, file, where + kind + ".path", allow_outside)
+            P = _finite_pose(fs.pose, file, where + kind + ".pose")
+            if not (np.isfinite(fs.scale) and fs.scale > 0):
+                raise InputError(
+                    "must be a positive finite number", file=file, field=where + kind + ".scale"
+                )
             try:
                 # sample meshes at `spacing` in metres, i.e. spacing / scale in file units;
-                # judge the units (UnitsWarning) after scaling, not on the raw file
+                # judge the units after scaling, not on the raw file
                 with warnings.catch_warnings():
-                    if fs.scale != 1.0:
-                        warnings.simplefilter("ignore", UnitsWarning)
+                    warnings.simplefilter("ignore", UnitsWarning)
                     cl = PointCloud.load(path, spacing=spacing / fs.scale)
             except InputError as exc:
                 raise InputError(exc.reason, file=file, field=where, value=str(path)) from None
+            lo, hi = cl.bounds
+            extent = float(np.max(hi - lo)) * fs.scale
+            if not extent <= MM_EXTENT_M:
+                raise InputError(
+                    f"{path} spans {extent:.4g} m (> {MM_EXTENT_M:g} m): it looks like "
+                    "millimetres, cloudtraj expects metres; set scale: 0.001 on this part",
+                    file=file,
+                    field=where + kind,
+                )
             S = np.diag([fs.scale, fs.scale, fs.scale, 1.0])
-            cl = cl.transform(pose_matrix(fs.pose.xyz, fs.pose.rpy_deg) @ S)
+            cl = cl.transform(P @ S)
             if fs.scale != 1.0:
                 cl = PointCloud(cl.points, source=str(path))
             clouds.append(cl)
-    return PointCloud.concatenate(clouds)
+        total = sum(len(c) for c in clouds)
+        if total > MAX_CLOUD_POINTS:
+            raise InputError(
+                f"the parts up to this one sample to {total:,} points, more than the cap of "
+                f"{MAX_CLOUD_POINTS:,} per cloud; use a larger collision.spacing",
+                file=file,
+                field=where,
+            )
+    out = PointCloud.concatenate(clouds)
+    _check_coords(out, file, field)
+    return out

@@ -1,0 +1,20 @@
+"""Bounds on the size of the work a user can ask for (CLI arguments and jobs files).
+
+Each bound keeps a mistyped number from turning into hours of search or gigabytes of
+memory; inputs beyond them are refused with an InputError naming the argument or field,
+the value and the bound, before any work starts.
+"""
+
+from __future__ import annotations
+
+#: Via-points of a B-spline (``plan --via``, a job's ``n_via``).
+MAX_VIA = 16
+#: GA population and generations.
+MAX_POP_SIZE = 10_000
+MAX_GENERATIONS = 100_000
+#: The search's constraint sample step, s (``plan --dt``, the options' ``dt``).
+MIN_DT, MAX_DT = 1e-3, 1.0
+#: Processes (``plan --processes``) and local workers (``batch --workers``).
+MAX_PROCESSES = 256
+#: ``check`` resamples at 1 ms: at most this many samples (1,000 s of trajectory).
+MAX_CHECK_SAMPLES = 1_000_000
