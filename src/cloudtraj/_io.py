@@ -62,7 +62,7 @@ def validate_model(model: type[M], data: Any, file: str | None = None) -> M:
         value = None if kind == "missing" else err.get("input")
         if isinstance(value, (dict, list)) or kind == "extra_forbidden":
             value = None  # an unexpected key's content may be anything: not echoed
-        if not err["loc"]:
+        if not err["loc"] and not isinstance(data, dict):
             # the document itself is not a mapping (a text file that is not YAML of the
             # model, e.g. /etc/passwd): say what it is, never what it holds
             msg = f"expected a YAML mapping of fields, got {type(data).__name__}"

@@ -585,21 +585,24 @@ def batch(
 
 def main(argv: list[str] | None = None) -> None:
     """Console-script entry point: exits 0, 1, 2 (bad input, one line) or 130 (Ctrl-C)."""
-    import click
-
     try:
         rv = app(args=argv, standalone_mode=False)
-    except click.UsageError as exc:  # a wrong option or value, found by the parser
+    except (KeyboardInterrupt, typer.Abort):
+        sys.exit(130)
+    except Exception as exc:
+        # a wrong option or value found by the parser (typer's vendored click UsageError,
+        # exit code 2): one line instead of the usage panel
+        if getattr(exc, "exit_code", None) != 2 or not hasattr(exc, "format_message"):
+            raise
         from rich.console import Console
 
-        hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
-        msg = exc.format_message().replace("\n", " ")
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        msg = " ".join(str(exc.format_message()).split())
         Console(stderr=True, highlight=False).print(
-            f"[bold red]error:[/] {msg}{hint}", soft_wrap=True
+            f"[bold red]error:[/] {msg}{hint}", soft_wrap=True, markup=True
         )
         sys.exit(2)
-    except (KeyboardInterrupt, click.Abort):
-        sys.exit(130)
     sys.exit(rv if isinstance(rv, int) else 0)
 
 

@@ -254,8 +254,9 @@ def test_batch_command(tmp_path):
     )
     out = tmp_path / "out"
     r = run("batch", str(jobs), "--out", str(out), "--workers", "0")
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 1, r.output  # a failed job fails the batch
     assert "3 jobs, 1 failed" in r.output
+    assert "FAILED M1-M9" in r.output and "M9" in r.output  # the failure is listed
     summary = (out / "summary.csv").read_text()
     assert summary.count("\n") >= 4 and "M9" in summary
     bad = tmp_path / "bad.yaml"

@@ -369,7 +369,7 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
     path = _write(tmp_path / "urdf_cell.yaml", data)
     # The URDF carries no OPW parameters; the loader recognises the ortho-parallel chain
     # with its spherical wrist (forearm 1.392 m on the 185/2.8) and verifies the analytic IK.
-    cell = Workcell.from_yaml(path, validate=False)
+    cell = Workcell.from_yaml(path, validate=False, allow_outside=True)
     assert cell.robot.opw is not None
     assert cell.robot.opw.c3 == pytest.approx(1.392) and cell.robot.opw.c4 == pytest.approx(0.2)
     q_ref = np.array([0.3, 0.4, -0.2, 0.5, 0.7, -0.4])

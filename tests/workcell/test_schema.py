@@ -174,11 +174,11 @@ def test_unknown_cloud_format(tmp_path):
         Workcell.from_yaml(path)
 
 
-def test_cloud_in_millimetres_warns(tmp_path):
+def test_cloud_in_millimetres_is_refused(tmp_path):
     mm = PointCloud.box([0.6, 0.5, 0.4], 0.05).points * 1000.0 + [1550.0, 350.0, 900.0]
     np.savetxt(tmp_path / "machine_mm.xyz", mm)
     path = _cell(tmp_path, lambda d: _machine_file(d, "cloud", "machine_mm.xyz"))
-    with pytest.warns(UnitsWarning, match="machine_mm.xyz.*millimetres"):
+    with pytest.raises(InputError, match="machine_mm.xyz.*millimetres.*scale: 0.001"):
         Workcell.from_yaml(path, validate=False)
 
 
@@ -213,11 +213,11 @@ def test_scaled_millimetre_files_are_sampled_and_judged_in_metres(tmp_path):
     ref = PointCloud.box([0.6, 0.5, 0.4], 0.05).transform(pose_matrix(pose["xyz"], pose["rpy_deg"]))
     np.testing.assert_allclose(clouds["mm_cloud"].points, ref.points, atol=1e-9)
 
-    # a scale that leaves the geometry huge still warns
+    # a scale that leaves the geometry huge is refused
     def edit(d):
         d["machines"][0]["geometry"] = [{"cloud": {"path": "mm.xyz", "scale": 0.5}}]
 
-    with pytest.warns(UnitsWarning, match="mm.xyz"):
+    with pytest.raises(InputError, match="mm.xyz.*scale: 0.001"):
         Workcell.from_yaml(_cell(tmp_path, edit, "half.yaml"), validate=False)
 
 

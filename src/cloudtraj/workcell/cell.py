@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from cloudtraj._io import load_yaml_model
+from cloudtraj._io import field_path, read_yaml, validate_model
 from cloudtraj.errors import InputError, UnitsWarning
 from cloudtraj.robot.model import Robot
 
@@ -36,6 +36,12 @@ MIN_SPACING_M = 0.002
 #: Every geometry point and station of a cell lies within this distance of the cell origin
 #: along each axis, m (a far-off part would make the collision grids absurd).
 MAX_COORD_M = 1000.0
+#: Bounds of the tool's mass (kg) and inertia entries (kg m^2): finite numbers that no
+#: real tool exceeds (an overflowing 1e308 kg would make every torque infinite).
+MAX_MASS_KG = 1e5
+MAX_INERTIA = 1e6
+#: Bound of the angles of a pose, degrees (any angle is expressible within +-360).
+MAX_ANGLE_DEG = 3600.0
 #: A cloud or mesh file whose largest bounding-box side (after ``scale``) exceeds this, m,
 #: is refused as being in millimetres (the error suggests ``scale: 0.001``).
 MM_EXTENT_M = 50.0
@@ -179,7 +185,9 @@ class Workcell:
 
         file = str(path)
         folder = Path(path).resolve().parent
-        spec = load_yaml_model(CellSpec, path)
+        data = read_yaml(path)
+        _no_booleans(data, file)
+        spec = validate_model(CellSpec, data, file=file)
         sp = spec.collision.spacing
         if not sp >= MIN_SPACING_M:
             raise InputError(
@@ -252,11 +260,20 @@ class Workcell:
                 field="robot.base.xyz",
                 value=list(r.base.xyz),
             )
-        with _at(file, "tool"):
-            _finite_pose(t.tcp, file, "tool.tcp")
-            for k, v in (("mass", [t.mass]), ("com", t.com), ("inertia", t.inertia or [])):
-                if not np.all(np.isfinite(np.asarray(v, dtype=float))):
-                    raise InputError("must be finite", field=k, value=v)
+        _finite_pose(t.tcp, file, "tool.tcp")
+        for k, v, hi, unit in (
+            ("mass", [t.mass], MAX_MASS_KG, "kg"),
+            ("com", t.com, 100.0, "m"),
+            ("inertia", t.inertia or [], MAX_INERTIA, "kg m^2"),
+        ):
+            a = np.asarray(v, dtype=float)
+            if not np.all(np.abs(a) <= hi):  # also refuses NaN
+                raise InputError(
+                    f"must be finite, within {hi:g} {unit} in magnitude",
+                    file=file,
+                    field=f"tool.{k}",
+                    value=v if k != "mass" else t.mass,
+                )
         cell = cls(
             name=spec.name,
             robot=robot,
@@ -505,6 +522,25 @@ class Workcell:
         )
 
 
+def _no_booleans(data: Any, file: str, loc: tuple[Any, ...] = ()) -> None:
+    """A cell file has no yes/no fields: a boolean (YAML's true, yes, on, ...) is a typo
+    that the schema would take as the number 1 or 0; refuse it, naming the field."""
+    if isinstance(data, bool):
+        raise InputError(
+            "expected a number or text, got a boolean (YAML reads true/false/yes/no/on/off "
+            "as booleans)",
+            file=file,
+            field=field_path(loc),
+            value=data,
+        )
+    if isinstance(data, dict):
+        for k, v in data.items():
+            _no_booleans(v, file, (*loc, k))
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            _no_booleans(v, file, (*loc, i))
+
+
 @contextlib.contextmanager
 def _at(file: str, field: str, nest: bool = False) -> Iterator[None]:
     """Give an InputError raised inside (by a lower layer, which knows neither the cell
@@ -532,6 +568,13 @@ def _finite_pose(pose: Any, file: str, field: str) -> Array:
                 raise InputError(
                     "must be finite", file=file, field=f"{field}.{k}", value=v.tolist()
                 )
+        if not np.all(np.abs(pose.rpy_deg) <= MAX_ANGLE_DEG):
+            raise InputError(
+                f"angles must lie within +-{MAX_ANGLE_DEG:g} degrees",
+                file=file,
+                field=f"{field}.rpy_deg",
+                value=list(pose.rpy_deg),
+            )
         if not np.all(np.abs(pose.xyz) <= MAX_COORD_M):
             raise InputError(
                 f"must lie within {MAX_COORD_M:g} m of the origin along each axis",
@@ -613,7 +656,7 @@ def _geometry(
             fs = part.mesh if part.mesh is not None else part.cloud
             assert fs is not None  # guaranteed by the schema
             kind = ".mesh" if part.mesh else ".cloud"
-            path = _resolve(folder, fs.path, file, where + kind + ".path", allow_outside)
+            path = _resolve(folder, fs.path, file, where + kind, allow_outside)
             P = _finite_pose(fs.pose, file, where + kind + ".pose")
             if not (np.isfinite(fs.scale) and fs.scale > 0):
                 raise InputError(
