@@ -168,17 +168,32 @@ def demo(
         _check_out_dir(out)
         cell = _cell("demo")
         console.print(f"[bold]{cell.name}[/]\n{cell.robot.describe()}")
+        import signal
+
+        hit: list[bool] = []
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            hit.append(True)
+            raise KeyboardInterrupt
+
+        def say(msg: str) -> None:
+            if hit:  # a Ctrl-C that a lower layer turned into an "interrupted" result
+                raise KeyboardInterrupt
+            status.update(f"planning: {msg}")
+
+        import time
+
+        started = time.time() - 1.0  # file times may be rounded
+        old = signal.signal(signal.SIGINT, on_sigint)
         try:
             with console.status("planning") as status:
-                study = run_case_study(
-                    cell,
-                    out,
-                    quick=quick,
-                    seed=seed,
-                    progress=lambda m: status.update(f"planning: {m}"),
-                )
+                study = run_case_study(cell, out, quick=quick, seed=seed, progress=say)
+            if hit:
+                raise KeyboardInterrupt
         except KeyboardInterrupt:
-            _demo_interrupted(out)
+            _demo_interrupted(out, started)
+        finally:
+            signal.signal(signal.SIGINT, old)
         from rich.table import Table
 
         from cloudtraj.report.casestudy import table_rows
@@ -212,7 +227,7 @@ def demo(
     _run(body)
 
 
-def _demo_interrupted(out: Path) -> None:
+def _demo_interrupted(out: Path, started: float) -> None:
     """Ctrl-C in the demo: keep the finished cases, write no report, exit 130.
 
     ``run_case_study`` stops at the interrupted case without saving it and writes the report
@@ -220,12 +235,14 @@ def _demo_interrupted(out: Path) -> None:
     (they would describe other results). ``out/INTERRUPTED.txt`` lists the cases kept.
     """
     cases = out / "cases"
-    done = (
-        sorted(p.name for p in cases.iterdir() if (p / "plan.json").is_file())
-        if cases.is_dir()
-        else []
-    )
-    for name in ("report.md", "report.html", "results.json"):
+    done = []
+    if cases.is_dir():  # the cases this run finished (not those of an earlier run)
+        done = sorted(
+            p.name
+            for p in cases.iterdir()
+            if (p / "plan.json").is_file() and (p / "plan.json").stat().st_mtime >= started
+        )
+    for name in ("report.md", "report.html", "results.json", "viewer.html"):
         (out / name).unlink(missing_ok=True)
     if out.is_dir():
         from cloudtraj._io import atomic_write_text

@@ -263,3 +263,37 @@ def test_batch_command(tmp_path):
     bad.write_text("cell: demo\njobs:\n  - {from: M1, to: M2, alpha: fast}\n")
     r = run("batch", str(bad), "--out", str(out), "--workers", "0")
     assert r.exit_code == 2 and "jobs[0].alpha" in r.output and str(bad) in r.output
+
+
+def test_ctrl_c_stops_the_demo_with_130_and_no_report(tmp_path):
+    """SIGINT to a running ``cloudtraj demo --quick``: exit 130, the finished cases kept,
+    the interrupted one not saved, no report or results claiming completeness."""
+    import signal
+    import time
+
+    out = tmp_path / "demo"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cloudtraj.cli", "demo", "--quick", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    t0 = time.monotonic()
+    while not (out / "cases" / "original" / "plan.json").is_file():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < 600
+        time.sleep(0.1)
+    time.sleep(2.0)  # into the next cases
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    for name in ("report.md", "report.html", "results.json", "viewer.html"):
+        assert not (out / name).exists(), name
+    kept = sorted(p.name for p in (out / "cases").iterdir())
+    assert "original" in kept and len(kept) < 10
+    for name in kept:
+        plan = json.loads((out / "cases" / name / "plan.json").read_text())
+        assert plan["status"] in ("feasible", "infeasible"), name  # finished, not cut short
+    note = (out / "INTERRUPTED.txt").read_text()
+    assert "no report" in note and all(name in note for name in kept)

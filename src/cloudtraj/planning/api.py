@@ -208,6 +208,8 @@ def plan(
                 generations=max(5, opts.generations // 4),
                 seed=seed,
             )
+            if pre.interrupted:  # Ctrl-C in the warm start stops the plan: nothing to return
+                raise KeyboardInterrupt
             problem.extra_seeds = problem.seed_from_path(sub.decode(pre.x[None]).traj[0])[None]
             problem.evaluations += sub.evaluations
         search = genetic_search(

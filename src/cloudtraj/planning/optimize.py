@@ -111,6 +111,8 @@ def genetic_search(
                 feas = bool(np.any(opt.get("feas"))) if len(opt) else False
                 progress(gen, generations, f, feas)
     except KeyboardInterrupt:
+        if gen == 0:  # not one generation evaluated: there is no best candidate to return
+            raise
         interrupted = True
         log.warning("interrupted after %d generations; returning the best so far", gen)
     pop = algo.pop if algo.pop is not None else algo.opt
