@@ -39,22 +39,23 @@ def as_float_array(
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be numeric", value=value) from exc
+        raise InputError(f"{name} must be numeric", field=name, value=value) from exc
     if shape is not None:
         ok = arr.ndim == len(shape) and all(
             s is None or s == n for s, n in zip(shape, arr.shape, strict=True)
         )
         if not ok:
             want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
-            raise InputError(f"{name} must have shape {want}, got {arr.shape}")
+            raise InputError(f"{name} must have shape {want}, got {arr.shape}", field=name)
     if min_ndim is not None and arr.ndim < min_ndim:
         raise InputError(
-            f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}"
+            f"{name} must have at least {min_ndim} dimension(s), got shape {arr.shape}",
+            field=name,
         )
     if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
-        raise InputError(f"{name} must have shape (..., {last}), got {arr.shape}")
+        raise InputError(f"{name} must have shape (..., {last}), got {arr.shape}", field=name)
     if finite and not np.all(np.isfinite(arr)):
-        raise InputError(f"{name} contains NaN or inf")
+        raise InputError(f"{name} contains NaN or inf", field=name)
     return arr
 
 
@@ -65,7 +66,11 @@ def positive_float(value: Any, name: str, unit: str = "m") -> float:
     try:
         v = float(value)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a positive number ({unit})", value=value) from exc
+        raise InputError(
+            f"{name} must be a positive number ({unit})", field=name, value=value
+        ) from exc
     if not math.isfinite(v) or v <= 0.0:
-        raise InputError(f"{name} must be a positive finite number ({unit})", value=value)
+        raise InputError(
+            f"{name} must be a positive finite number ({unit})", field=name, value=value
+        )
     return v
