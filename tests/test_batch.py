@@ -272,3 +272,48 @@ def test_worker_killed_mid_run_loses_no_job(client, serial):
     assert all(r.status in ("ok", "infeasible") for r in got), [r.reason for r in got]
     want = batch.plan_many(jobs2)  # serial, in-process
     assert _plans(got) == _plans(want)
+
+
+# ------------------------------------------------------------------ degenerate and bounded jobs
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ("jobs:\n  - {from: M1, to: M1}\n", "jobs[0].to"),
+        ("jobs:\n  - {from: M2, to: M3}\n  - {from: [M1, M2], to: [M2, M3]}\n", "jobs[1].to"),
+        ("jobs:\n  - {cycle: [M1, M2, M2, M1]}\n", "jobs[0].cycle"),
+        ("jobs:\n  - {cycle: [[M1, M2, M1], [M3, M3]]}\n", "jobs[0].cycle[1]"),
+        ("jobs:\n  - {from: M1, to: M2, n_via: 17}\n", "jobs[0].n_via[0]"),
+        ("options: {pop_size: 1000000}\njobs:\n  - {from: M1, to: M2}\n", "options.pop_size"),
+        ("options: {generations: 0}\njobs:\n  - {from: M1, to: M2}\n", "options.generations"),
+        ("options: {dt: 1.0e-9}\njobs:\n  - {from: M1, to: M2}\n", "options.dt"),
+        ("options: {w_max: .inf}\njobs:\n  - {from: M1, to: M2}\n", "options.w_max"),
+    ],
+)
+def test_degenerate_or_unbounded_jobs_are_refused(tmp_path, body, field):
+    p = tmp_path / "jobs.yaml"
+    p.write_text(body)
+    with pytest.raises(InputError) as ei:
+        batch.load_jobs(p)
+    assert ei.value.field == field and ei.value.file == str(p), str(ei.value)
+
+
+def test_cell_outside_the_jobs_folder_needs_allow_outside(tmp_path):
+    cell = tmp_path / "cells" / "c.yaml"
+    cell.parent.mkdir()
+    cell.write_text(batch._demo_path().read_text())
+    jobs = tmp_path / "run" / "jobs.yaml"
+    jobs.parent.mkdir()
+    jobs.write_text("cell: ../cells/c.yaml\njobs:\n  - {from: M1, to: M2}\n")
+    with pytest.raises(InputError, match="outside the jobs file's folder") as ei:
+        batch.load_jobs(jobs)
+    assert ei.value.field == "cell"
+    (job,) = batch.load_jobs(jobs, allow_outside=True)
+    assert job.cell == str(cell.resolve()) and job.allow_outside
+    assert all(leg.allow_outside for leg in job.legs())
+    # the flag is not part of the key: the same job either way
+    inside = tmp_path / "cells" / "jobs.yaml"
+    inside.write_text("cell: c.yaml\njobs:\n  - {from: M1, to: M2}\n")
+    (same,) = batch.load_jobs(inside)
+    assert same.key == job.key and not same.allow_outside

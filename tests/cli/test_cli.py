@@ -297,3 +297,86 @@ def test_ctrl_c_stops_the_demo_with_130_and_no_report(tmp_path):
         assert plan["status"] in ("feasible", "infeasible"), name  # finished, not cut short
     note = (out / "INTERRUPTED.txt").read_text()
     assert "no report" in note and all(name in note for name in kept)
+
+
+def _demo_with(tmp_path: Path, edit) -> Path:
+    import yaml
+
+    d = yaml.safe_load(
+        (
+            Path(__file__).resolve().parents[2] / "src/cloudtraj/workcell/data/demo_cell.yaml"
+        ).read_text()
+    )
+    edit(d)
+    p = tmp_path / "cell" / "cell.yaml"
+    p.parent.mkdir(exist_ok=True)
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
+    return p
+
+
+def test_cell_paths_stay_in_the_cell_folder_and_contents_are_never_echoed(tmp_path):
+    secret = tmp_path / "secret.yaml"  # outside the cell's folder
+    secret.write_text("password hunter2 is not a robot\n")
+
+    def to_secret(d):
+        d["robot"] = {"model": "../secret.yaml"}
+
+    cell = _demo_with(tmp_path, to_secret)
+    csv = tmp_path / "t.csv"
+    csv.write_text("t,q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0,0\n0.1,0,0,0,0,0,0\n")
+    r = run("check", str(cell), str(csv))
+    assert r.exit_code == 2 and "robot.model" in r.output and "outside" in r.output
+    assert "hunter2" not in r.output
+    # allowed explicitly, the file is read, found not to be a robot, and still not echoed
+    r = run("check", str(cell), str(csv), "--allow-outside")
+    assert r.exit_code == 2 and "robot.model" in r.output and "mapping" in r.output, r.output
+    assert "hunter2" not in r.output and "Traceback" not in r.output
+    # absolute paths and links out of the folder are outside as well
+    for name in (str(secret), "link.yaml"):
+
+        def edit(d, name=name):
+            d["robot"] = {"model": name}
+
+        cell = _demo_with(tmp_path, edit)
+        (cell.parent / "link.yaml").unlink(missing_ok=True)
+        (cell.parent / "link.yaml").symlink_to(secret)
+        r = run("check", str(cell), str(csv))
+        assert r.exit_code == 2 and "outside" in r.output, r.output
+
+
+def test_a_cloud_outside_the_folder_loads_with_allow_outside(tmp_path):
+    from cloudtraj import PointCloud, Workcell
+    from cloudtraj.errors import InputError
+
+    PointCloud.box([0.3, 0.3, 0.3], 0.05).save(tmp_path / "scan.ply")
+
+    def add(d):
+        d["machines"].append(
+            {
+                "name": "scan",
+                "pose": {"xyz": [0, 4.5, 0.2]},
+                "geometry": [{"cloud": {"path": "../scan.ply"}}],
+            }
+        )
+
+    path = _demo_with(tmp_path, add)
+    with pytest.raises(InputError, match=r"machines\[4\].*outside the cell file's folder"):
+        Workcell.from_yaml(path, validate=False)
+    cell = Workcell.from_yaml(path, validate=False, allow_outside=True)
+    assert len(cell.machines) == 5 and len(cell.machines[4].cloud) == len(
+        PointCloud.load(tmp_path / "scan.ply")
+    )
+
+
+def test_plan_checks_out_before_searching(tmp_path, monkeypatch):
+    from cloudtraj.workcell.cell import Workcell
+
+    def no_cell(*a, **k):
+        raise AssertionError("the cell was loaded before the arguments were checked")
+
+    monkeypatch.setattr(Workcell, "demo", no_cell)  # would exit 1 ("internal error")
+    (tmp_path / "a_file").write_text("x")
+    for extra in (["--out", str(tmp_path / "a_file" / "sub")], ["--via", "500"], ["--dt", "nan"]):
+        r = run("plan", "demo", "--from", "M1", "--to", "M2", *extra)
+        assert r.exit_code == 2 and extra[0] in r.output, r.output
+    assert (tmp_path / "a_file").read_text() == "x"

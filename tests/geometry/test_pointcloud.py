@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 from pathlib import Path
 
@@ -227,3 +228,108 @@ def test_transform_concatenate_hull(cloud: PointCloud) -> None:
         for R in (np.eye(3), T[:3, :3], np.linalg.qr(rng.normal(size=(3, 3)))[0]):
             np.testing.assert_allclose((hv @ R.T).min(0), (c.points @ R.T).min(0), atol=1e-12)
             np.testing.assert_allclose((hv @ R.T).max(0), (c.points @ R.T).max(0), atol=1e-12)
+
+
+# ------------------------------------------------------------- bounded work, honest files
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_point_cap_bounds_every_accepted_primitive(monkeypatch, seed: int) -> None:
+    """The count computed before sampling is an upper bound: with the cap one below a
+    shape's true count the shape is refused, with three times its count it is sampled."""
+    from cloudtraj.geometry import pointcloud as pc
+
+    rng = np.random.default_rng(seed)
+    h = float(rng.uniform(0.02, 0.08))
+    shapes = [
+        ("box", lambda: PointCloud.box(rng_size, h)),
+        ("cylinder", lambda: PointCloud.cylinder(rng_size[0], rng_size[1], h)),
+        ("sphere", lambda: PointCloud.sphere(rng_size[2], h)),
+    ]
+    rng_size = rng.uniform(0.01, 1.5, 3)
+    for _name, make in shapes:
+        n = len(make())
+        monkeypatch.setattr(pc, "MAX_CLOUD_POINTS", n - 1)
+        with pytest.raises(InputError, match="cap"):
+            make()
+        monkeypatch.setattr(pc, "MAX_CLOUD_POINTS", 3 * n + 40)
+        assert len(make()) == n
+        monkeypatch.setattr(pc, "MAX_CLOUD_POINTS", 5_000_000)
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: PointCloud.box([1e6, 1.0, 1.0], 0.03),
+        lambda: PointCloud.box([1e308, 1e308, 1e308], 0.03),
+        lambda: PointCloud.box([1.0, 1.0, 1.0], 1e-4),
+        lambda: PointCloud.cylinder(1e308, 1.0, 0.03),
+        lambda: PointCloud.cylinder(0.1, 1e9, 0.03),
+        lambda: PointCloud.sphere(1e5, 0.03),
+        lambda: PointCloud.from_mesh(trimesh.creation.box(extents=[1e3, 1e3, 1e3]), 0.03),
+    ],
+)
+def test_huge_primitives_are_refused_before_allocating(make) -> None:
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        with pytest.raises(InputError, match=r"5,000,000|cap"):
+            make()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 5e6  # bytes: nothing close to the cloud was allocated
+
+
+def _pcd_text(pts: np.ndarray, points: int, data: str = "ascii") -> bytes:
+    head = (
+        "VERSION 0.7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\n"
+        f"WIDTH {points}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {points}\nDATA {data}\n"
+    ).encode()
+    if data == "ascii":
+        return head + "".join(f"{a!r} {b!r} {c!r}\n" for a, b, c in pts).encode()
+    return head + np.ascontiguousarray(pts, dtype="<f8").tobytes()
+
+
+def test_pcd_header_must_match_the_data(tmp_path: Path, cloud: PointCloud) -> None:
+    pts = cloud.points[:50]
+    cases = {
+        "says_more.pcd": _pcd_text(pts, 500),  # the audit's case: 500 declared, 50 rows
+        "says_less.pcd": _pcd_text(pts, 40),
+        "bin_says_more.pcd": _pcd_text(pts, 51, "binary"),
+        "bin_truncated.pcd": _pcd_text(pts, 50, "binary")[:-8],  # one coordinate short
+        "bin_cut_at_a_row.pcd": _pcd_text(pts, 50, "binary")[:-24],  # a whole point short
+    }
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+        with pytest.raises(InputError, match=re.escape(name) + ".*POINTS"):
+            PointCloud.load(tmp_path / name)
+    (tmp_path / "ok.pcd").write_bytes(_pcd_text(pts, 50, "binary"))
+    np.testing.assert_array_equal(PointCloud.load(tmp_path / "ok.pcd").points, pts)
+    # a compressed file cut short
+    import pypcd4
+
+    c = pypcd4.PointCloud.from_points(cloud.points, ("x", "y", "z"), (np.float64,) * 3)
+    c.save(tmp_path / "c.pcd", encoding=pypcd4.Encoding.BINARY_COMPRESSED)
+    raw = (tmp_path / "c.pcd").read_bytes()
+    (tmp_path / "c_cut.pcd").write_bytes(raw[:-50])
+    with pytest.raises(InputError, match="c_cut.pcd.*truncated"):
+        PointCloud.load(tmp_path / "c_cut.pcd")
+
+
+def test_ply_header_must_match_the_data(tmp_path: Path, cloud: PointCloud) -> None:
+    for binary in (False, True):
+        cloud.save(tmp_path / "a.ply", binary=binary)
+        raw = (tmp_path / "a.ply").read_bytes()
+        n = len(cloud)
+        variants = {
+            "more": raw.replace(f"element vertex {n}".encode(), f"element vertex {n + 5}".encode()),
+            "less": raw.replace(f"element vertex {n}".encode(), f"element vertex {n - 5}".encode()),
+            "cut": raw[: len(raw) - (24 if binary else 60)],
+        }
+        for tag, data in variants.items():
+            p = tmp_path / f"{tag}_{int(binary)}.ply"
+            p.write_bytes(data)
+            with pytest.raises(InputError, match=re.escape(p.name) + ".*PLY header declares"):
+                PointCloud.load(p)

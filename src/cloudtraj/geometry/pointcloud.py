@@ -250,7 +250,8 @@ class PointCloud:
             raise InputError("box size must be positive along x, y and z (m)", value=s.tolist())
         h = _positive(spacing, "spacing")
         T = _pose(pose)
-        n = [max(2.0, float(v) / h + 1.0) for v in s]  # floats: never overflow
+        # an upper bound of the count below, in floats (never overflows)
+        n = [max(2.0, float(v) / h + 2.0) for v in s]
         _check_count(2.0 * (n[0] * n[1] + n[1] * n[2] + n[0] * n[2]), "box", h)
         axes = [np.linspace(-v / 2, v / 2, max(2, math.ceil(v / h - 1e-9) + 1)) for v in s]
         faces = []
@@ -296,9 +297,10 @@ class PointCloud:
         if axis not in ("x", "y", "z"):
             raise InputError("axis must be 'x', 'y' or 'z'", value=axis)
         T = _pose(pose)
-        # mantle rings x points per ring, plus two caps of about pi r^2 / h^2 points
-        fa, fz, fr = max(8.0, 2 * math.pi * r / h + 1), max(2.0, L / h + 1), max(2.0, r / h + 1)
-        _check_count(fa * fz + 2.0 * fr * fa, "cylinder", h)
+        # an upper bound of the count below: mantle rings x points per ring, plus two caps
+        # of at most (rings x points per ring + 1) points
+        fa, fz, fr = max(8.0, 2 * math.pi * r / h + 1), L / h + 2, r / h + 2
+        _check_count(fa * fz + 2.0 * (fr * fa + 1), "cylinder", h)
         n_ang = max(8, math.ceil(2 * math.pi * r / h - 1e-9))
         ang = np.arange(n_ang) * (2 * math.pi / n_ang)
         zs = np.linspace(-L / 2, L / 2, max(2, math.ceil(L / h - 1e-9) + 1))
@@ -336,7 +338,7 @@ class PointCloud:
         r = _positive(radius, "radius")
         h = _positive(spacing, "spacing")
         T = _pose(pose)
-        _check_count(4 * math.pi * (r / h) ** 2 / 0.8, "sphere", h)
+        _check_count(4 * math.pi * (r / h) ** 2 / 0.8 + 12, "sphere", h)
         n = max(12, math.ceil(4 * math.pi * r * r / (0.8 * h * h)))
         i = np.arange(n) + 0.5
         z = 1 - 2 * i / n
