@@ -631,13 +631,24 @@ def _write_plan(directory: Path, res: Any, key: str, desc: dict[str, Any]) -> di
     return d
 
 
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} in a stored result")
+
+
 def _read_json(path: Path) -> dict[str, Any] | None:
+    """A stored result (a JSON object without NaN or Infinity), or None: a damaged file is
+    not a result, and its job is planned again."""
     try:
         with path.open(encoding="utf-8") as fh:
-            d = json.load(fh)
+            d = json.load(fh, parse_constant=_no_constant)
     except (OSError, ValueError):
         return None
     return d if isinstance(d, dict) else None
+
+
+def _stored_key(rec: dict[str, Any] | None) -> Any:
+    b = None if rec is None else rec.get("batch")
+    return b.get("key") if isinstance(b, dict) else None
 
 
 def _leg_dir(i: int, leg: Leg) -> str:
@@ -645,11 +656,19 @@ def _leg_dir(i: int, leg: Leg) -> str:
 
 
 def _stored(job: Job, out: Path) -> JobResult | None:
-    """The stored result of a job whose recorded key matches, or None."""
+    """The stored result of a job whose recorded key matches, or None (also for a stored
+    file that is damaged: the job is then planned again)."""
+    try:
+        return _stored_or_raise(job, out)
+    except (KeyError, IndexError, TypeError, AttributeError, ValueError):
+        return None
+
+
+def _stored_or_raise(job: Job, out: Path) -> JobResult | None:
     d = out / job.name
     if not job.is_cycle:
         rec = _read_json(d / "plan.json")
-        if rec is None or rec.get("batch", {}).get("key") != job.key:
+        if rec is None or _stored_key(rec) != job.key:
             return None
         r = _strip(rec)
         why = "" if r.get("feasible") else str(r.get("message", ""))
@@ -660,7 +679,7 @@ def _stored(job: Job, out: Path) -> JobResult | None:
     legs = []
     for i, leg in enumerate(job.legs()):
         lr = _read_json(d / _leg_dir(i, leg) / "plan.json")
-        if lr is None or lr.get("batch", {}).get("key") != leg.key:
+        if lr is None or _stored_key(lr) != leg.key:
             return None
         legs.append(
             {

@@ -48,8 +48,12 @@ def _console() -> Any:
 
 def _fail(code: int, msg: str) -> None:
     from rich.console import Console
+    from rich.markup import escape
 
-    Console(stderr=True, highlight=False).print(f"[bold red]error:[/] {msg}", soft_wrap=True)
+    # the message may hold brackets (field paths, ranges, user values): never markup
+    Console(stderr=True, highlight=False).print(
+        f"[bold red]error:[/] {escape(msg)}", soft_wrap=True
+    )
     raise typer.Exit(code)
 
 
@@ -616,8 +620,10 @@ def main(argv: list[str] | None = None) -> None:
         ctx = getattr(exc, "ctx", None)
         hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
         msg = " ".join(str(exc.format_message()).split())
+        from rich.markup import escape
+
         Console(stderr=True, highlight=False).print(
-            f"[bold red]error:[/] {msg}{hint}", soft_wrap=True, markup=True
+            f"[bold red]error:[/] {escape(msg + hint)}", soft_wrap=True
         )
         sys.exit(2)
     sys.exit(rv if isinstance(rv, int) else 0)

@@ -478,7 +478,13 @@ def cli_cases(rng: random.Random) -> list[Case]:
             cases.append(Case(f"plan {opt} {v}", [*_PLAN, opt, v], "error", names=[opt]))
     for v in ("abc", "1.5", ""):
         cases.append(
-            Case(f"plan --via {v!r} (parser)", [*_PLAN, "--via", v], "error", names=["--via"])
+            Case(
+                f"plan --via {v!r} (parser)",
+                [*_PLAN, "--via", v],
+                "error",
+                names=["--via"],
+                parser=True,
+            )
         )
     cases.append(Case("plan from = to", ["plan", "demo", "--from", "M1", "--to", "M1", "--out", "{d}/o"], "error", names=["--to"]))  # fmt: skip
     cases.append(Case("plan unknown station", ["plan", "demo", "--from", "M1", "--to", "M9", "--out", "{d}/o"], "error", names=["--to", "M9"]))  # fmt: skip
