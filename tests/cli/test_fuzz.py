@@ -56,6 +56,8 @@ class Case:
     files: dict[str, Any] = field(default_factory=dict)
     # strings the output must contain for an error (file, field or argument)
     names: list[str] = field(default_factory=list)
+    # strings the output must not contain (the content of a file that was read)
+    absent: list[str] = field(default_factory=list)
     # the error is typer's own (a value that is not of the option's type): exit 2 with its
     # usage panel in-process, one line through the console script (tested below)
     parser: bool = False
@@ -260,6 +262,49 @@ def cell_cases(rng: random.Random) -> list[Case]:
     sem.append(("unknown cloud suffix", d, "machines[0]"))
     for name, data, where in sem:
         cases.append(_cell_case(name, data, "error", [where]))
+    # files the cell names that are not what they should be (and never echoed)
+    import trimesh
+
+    mm_box = trimesh.creation.box(extents=[600.0, 500.0, 400.0])  # a box in millimetres
+    named_files: list[tuple[str, Any, dict[str, Any], str]] = [
+        ("urdf that is YAML", {"urdf": "r.urdf"}, {"r.urdf": b"name: secret-word\n"}, "robot.urdf"),
+        (
+            "urdf that is other XML",
+            {"urdf": "r.urdf"},
+            {"r.urdf": b"<html>secret-word</html>"},
+            "robot.urdf",
+        ),
+        (
+            "robot model that is text",
+            {"model": "r.yaml"},
+            {"r.yaml": b"secret-word\n"},
+            "robot.model",
+        ),
+        (
+            "robot model that is a list",
+            {"model": "r.yaml"},
+            {"r.yaml": b"- secret-word\n"},
+            "robot.model",
+        ),
+        (
+            "robot model with an unknown key",
+            {"model": "r.yaml"},
+            {"r.yaml": b"secret-word: 1\n"},
+            "robot.model",
+        ),
+    ]
+    for name, robot, extra, where in named_files:
+        d = copy.deepcopy(DEMO)
+        d["robot"] = robot
+        c = _cell_case(name, d, "error", [where])
+        c.files.update(extra)
+        c.absent = ["secret-word"]
+        cases.append(c)
+    d = copy.deepcopy(DEMO)
+    d["machines"][0]["geometry"][0] = {"mesh": {"path": "mm.stl"}}
+    c = _cell_case("mesh in millimetres", d, "error", ["machines[0]", "scale: 0.001"])
+    c.files["mm.stl"] = mm_box.export(file_type="stl")
+    cases.append(c)
     # files that are not a cell at all
     for name, raw in [
         ("empty file", b""),
@@ -673,6 +718,8 @@ def test_fuzz_case(case: Case, tmp_path: Path, traj_text: str):
         assert len(lines) == 1, out
     for s in case.names:
         assert s.replace("{d}", str(d)) in out, (s, out)
+    for s in case.absent:
+        assert s not in out, (s, out)
     assert _listing(d) == before, "an error case wrote or changed files"
 
 

@@ -200,6 +200,7 @@ class Workcell:
         out = allow_outside
         if r.urdf is not None:
             urdf = _resolve(folder, r.urdf, file, "robot.urdf", out)
+            _check_urdf(urdf, file)
             with _at(file, "robot.urdf", nest=True):
                 robot = Robot.from_urdf(urdf)
         elif r.model in (None, "irb6640", "irb6640-235"):
@@ -519,6 +520,28 @@ class Workcell:
         return (
             f"Workcell({self.name!r}: {self.robot.name}, {len(self.machines)} machines, "
             f"stations {list(self.stations)})"
+        )
+
+
+def _check_urdf(path: Path, file: str) -> None:
+    """An XML file whose root is <robot>, before pinocchio (whose XML errors go to stderr);
+    the message names where, never what the file holds."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        line = exc.position[0] if exc.position else "?"
+        raise InputError(
+            f"{path} is not valid XML (line {line}), so not a URDF",
+            file=file,
+            field="robot.urdf",
+        ) from None
+    if root.tag != "robot":
+        raise InputError(
+            f"{path} is XML but not a URDF (its root element is not <robot>)",
+            file=file,
+            field="robot.urdf",
         )
 
 
