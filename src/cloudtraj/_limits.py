@@ -18,3 +18,5 @@ MIN_DT, MAX_DT = 1e-3, 1.0
 MAX_PROCESSES = 256
 #: ``check`` resamples at 1 ms: at most this many samples (1,000 s of trajectory).
 MAX_CHECK_SAMPLES = 1_000_000
+#: Seeds of the searches (numpy's seeds are 32-bit).
+MAX_SEED = 2**32 - 1

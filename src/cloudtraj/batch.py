@@ -43,7 +43,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, create_model, field_validator, model_validator
 
 from cloudtraj._io import atomic_write_text, read_yaml, validate_model
-from cloudtraj._limits import MAX_DT, MAX_GENERATIONS, MAX_POP_SIZE, MAX_VIA, MIN_DT
+from cloudtraj._limits import MAX_DT, MAX_GENERATIONS, MAX_POP_SIZE, MAX_SEED, MAX_VIA, MIN_DT
 from cloudtraj.errors import CloudtrajError, InputError
 from cloudtraj.planning.api import PlanOptions
 
@@ -80,7 +80,7 @@ class JobEntry(BaseModel):
     cycle: Annotated[list[_Cycle], Field(min_length=1)] | None = None
     profile: Annotated[list[str], Field(min_length=1)] = ["bspline"]
     alpha: Annotated[list[_Alpha], Field(min_length=1)] = [0.5]
-    seed: Annotated[list[int], Field(min_length=1)] = [0]
+    seed: Annotated[list[Annotated[int, Field(ge=0, le=MAX_SEED)]], Field(min_length=1)] = [0]
     n_via: Annotated[list[Annotated[int, Field(ge=0, le=MAX_VIA)]], Field(min_length=1)] = [4]
     pareto: Annotated[list[bool], Field(min_length=1)] = [False]
 

@@ -24,6 +24,7 @@ from cloudtraj._limits import (
     MAX_GENERATIONS,
     MAX_POP_SIZE,
     MAX_PROCESSES,
+    MAX_SEED,
     MAX_VIA,
     MIN_DT,
 )
@@ -169,6 +170,7 @@ def demo(
     def body() -> None:
         from cloudtraj.report.casestudy import run_case_study
 
+        _int_in("--seed", seed, 0, MAX_SEED)
         _check_out_dir(out)
         cell = _cell("demo")
         console.print(f"[bold]{cell.name}[/]\n{cell.robot.describe()}")
@@ -306,6 +308,7 @@ def plan_cmd(
         _int_in("--generations", generations, 1, MAX_GENERATIONS)
         _float_in("--dt", dt, MIN_DT, MAX_DT)
         _int_in("--processes", processes, 1, MAX_PROCESSES)
+        _int_in("--seed", seed, 0, MAX_SEED)
         if orientation not in ("slerp", "joint"):
             _bad("--orientation", "expected slerp or joint", orientation)
         if lead not in ("wrist", "flange", "tcp"):

@@ -515,6 +515,7 @@ def cli_cases(rng: random.Random) -> list[Case]:
         "--generations": ["0", "-1", "10000000"],
         "--dt": ["0", "-0.01", "nan", "1e-9", "inf", "2"],
         "--processes": ["0", "-1", "1000"],
+        "--seed": ["-1", "4294967296"],
         "--profile": ["cubic", "", "BSPLINE"],
         "--orientation": ["sideways"],
         "--lead": ["elbow"],
@@ -536,6 +537,7 @@ def cli_cases(rng: random.Random) -> list[Case]:
     cases.append(Case("plan --out is a file", ["plan", "demo", "--from", "M1", "--to", "M2", "--out", "{d}/afile"], "error", files={"afile": b"x"}, names=["--out"]))  # fmt: skip
     cases.append(Case("plan --out under a file", ["plan", "demo", "--from", "M1", "--to", "M2", "--out", "{d}/afile/sub"], "error", files={"afile": b"x"}, names=["--out"]))  # fmt: skip
     cases.append(Case("cell --out under a file", ["cell", "demo", "--out", "{d}/afile/sub"], "error", files={"afile": b"x"}, names=["--out"]))  # fmt: skip
+    cases.append(Case("demo --seed -1", ["demo", "--quick", "--seed", "-1", "--out", "{d}/o"], "error", names=["--seed"]))  # fmt: skip
     cases.append(Case("demo --out is a file", ["demo", "--quick", "--out", "{d}/afile"], "error", files={"afile": b"x"}, names=["--out"]))  # fmt: skip
     cases.append(Case("batch --workers -1", ["batch", "{d}/jobs.yaml", "--workers", "-1", "--out", "{d}/o"], "error", files={"jobs.yaml": "jobs: [{from: M1, to: M2}]\n"}, names=["--workers"]))  # fmt: skip
     cases.append(Case("batch --out is a file", ["batch", "{d}/jobs.yaml", "--workers", "0", "--out", "{d}/afile"], "error", files={"jobs.yaml": "jobs: [{from: M1, to: M2}]\n", "afile": b"x"}, names=["--out"]))  # fmt: skip
@@ -606,6 +608,7 @@ def cli_cases(rng: random.Random) -> list[Case]:
         ("a sweep over from = to", "jobs: [{from: [M1, M2], to: [M2, M3]}]\n", "jobs[0].to"),
         ("a cycle that stays", "jobs: [{cycle: [M1, M2, M2, M1]}]\n", "jobs[0].cycle"),
         ("n_via 500", "jobs: [{from: M1, to: M2, n_via: 500}]\n", "jobs[0].n_via"),
+        ("seed -1", "jobs: [{from: M1, to: M2, seed: -1}]\n", "jobs[0].seed"),
         ("alpha nan", "jobs: [{from: M1, to: M2, alpha: .nan}]\n", "jobs[0].alpha"),
         ("alpha 2", "jobs: [{from: M1, to: M2, alpha: 2}]\n", "jobs[0].alpha"),
         ("pop_size 0", "options: {pop_size: 0}\njobs: [{from: M1, to: M2}]\n", "options.pop_size"),
