@@ -411,6 +411,15 @@ def check(
                 f"needs {n} joint columns q1..q{n}, found {q.shape[1]}", file=str(traj)
             )
         q = q[:, :n]
+        far = np.argwhere(~(np.abs(q) <= 1e3))
+        if len(far):
+            r, j = (int(v) for v in far[0])
+            raise InputError(
+                "joint angles must lie within +-1000 rad",
+                file=str(traj),
+                field=f"data row {r + 1}, column q{j + 1}",
+                value=float(q[r, j]),
+            )
         k = min(5, len(t) - 1)
         spl = make_interp_spline(t, q, k=k)
         tt = np.arange(t[0], t[-1] + 1e-12, 0.001)

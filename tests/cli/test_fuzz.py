@@ -555,6 +555,7 @@ def cli_cases(rng: random.Random) -> list[Case]:
         ("repeated time", row + row),
         ("10^9 s long", row + "1e9,0.1,0.2,0.3,0.4,0.5,0.6\n"),
         ("1e308 s long", row + "1e308,0.1,0.2,0.3,0.4,0.5,0.6\n"),
+        ("1e308 rad", row + "0.1,1e308,0.2,0.3,0.4,0.5,0.6\n"),
         ("three joints", "t,q1,q2,q3\n0,0,0,0\n0.1,0,0,0\n"),
         ("ragged row", "t,q1,q2,q3,q4,q5,q6\n" + row + "0.1,0,0\n"),
         ("no t column", "q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0\n0,0,0,0,0,0\n"),
