@@ -197,6 +197,30 @@ class Workcell:
                 value=sp,
             )
         r = spec.robot
+        # the cheap checks first: poses and the tool's numbers, then files and sampling
+        base = _finite_pose(r.base, file, "robot.base")
+        if not np.all(np.abs(base[:3, 3]) <= MAX_COORD_M):
+            raise InputError(
+                f"must lie within {MAX_COORD_M:g} m of the cell origin along each axis",
+                file=file,
+                field="robot.base.xyz",
+                value=list(r.base.xyz),
+            )
+        _finite_pose(spec.tool.tcp, file, "tool.tcp")
+        t = spec.tool
+        for k, v, hi, unit in (
+            ("mass", [t.mass], MAX_MASS_KG, "kg"),
+            ("com", t.com, 100.0, "m"),
+            ("inertia", t.inertia or [], MAX_INERTIA, "kg m^2"),
+        ):
+            a = np.asarray(v, dtype=float)
+            if not np.all(np.abs(a) <= hi):  # also refuses NaN
+                raise InputError(
+                    f"must be finite, within {hi:g} {unit} in magnitude",
+                    file=file,
+                    field=f"tool.{k}",
+                    value=v if k != "mass" else t.mass,
+                )
         out = allow_outside
         if r.urdf is not None:
             urdf = _resolve(folder, r.urdf, file, "robot.urdf", out)
@@ -253,28 +277,6 @@ class Workcell:
                     value=T[:3, 3].tolist(),
                 )
             stations[s.name] = Station(s.name, s.machine, T)
-        base = _finite_pose(r.base, file, "robot.base")
-        if not np.all(np.abs(base[:3, 3]) <= MAX_COORD_M):
-            raise InputError(
-                f"must lie within {MAX_COORD_M:g} m of the cell origin along each axis",
-                file=file,
-                field="robot.base.xyz",
-                value=list(r.base.xyz),
-            )
-        _finite_pose(t.tcp, file, "tool.tcp")
-        for k, v, hi, unit in (
-            ("mass", [t.mass], MAX_MASS_KG, "kg"),
-            ("com", t.com, 100.0, "m"),
-            ("inertia", t.inertia or [], MAX_INERTIA, "kg m^2"),
-        ):
-            a = np.asarray(v, dtype=float)
-            if not np.all(np.abs(a) <= hi):  # also refuses NaN
-                raise InputError(
-                    f"must be finite, within {hi:g} {unit} in magnitude",
-                    file=file,
-                    field=f"tool.{k}",
-                    value=v if k != "mass" else t.mass,
-                )
         cell = cls(
             name=spec.name,
             robot=robot,
