@@ -397,7 +397,7 @@ def check(
                 f"holds {len(t)} row: a trajectory needs at least 2 (t, q1..qn) rows",
                 file=str(traj),
             )
-        if not (t[-1] - t[0]) / 0.001 <= MAX_CHECK_SAMPLES:
+        if not t[-1] - t[0] <= MAX_CHECK_SAMPLES * 0.001:
             raise InputError(
                 f"spans {t[-1] - t[0]:.6g} s: more than {MAX_CHECK_SAMPLES:,} samples at 1 ms "
                 f"(at most {MAX_CHECK_SAMPLES * 0.001:g} s)",
