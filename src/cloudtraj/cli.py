@@ -1,16 +1,35 @@
 """The ``cloudtraj`` command line. Thin: it parses, calls the library, prints and writes.
 
-Exit codes: 0 success; 1 no feasible plan (the reason is printed); 2 bad input (one line
-naming the file and the field).
+Exit codes: 0 success; 1 no feasible plan, or a batch with a failed job (the reason is
+printed); 2 bad input (one line naming the file and the field, or the argument; nothing is
+written); 130 interrupted (Ctrl-C).
+
+Every argument is checked before any work starts (``--out`` included); the bounds below
+keep a mistyped number from turning into hours of search or gigabytes of memory.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+
+from cloudtraj._limits import (
+    MAX_CHECK_SAMPLES,
+    MAX_DT,
+    MAX_GENERATIONS,
+    MAX_POP_SIZE,
+    MAX_PROCESSES,
+    MAX_SEED,
+    MAX_VIA,
+    MIN_DT,
+)
+
+PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
 
 app = typer.Typer(
     add_completion=False,
@@ -58,31 +77,96 @@ def _console() -> Any:
 
 def _fail(code: int, msg: str) -> None:
     from rich.console import Console
+    from rich.markup import escape
 
-    Console(stderr=True, highlight=False).print(f"[bold red]error:[/] {msg}", soft_wrap=True)
+    # the message may hold brackets (field paths, ranges, user values): never markup
+    Console(stderr=True, highlight=False).print(
+        f"[bold red]error:[/] {escape(msg)}", soft_wrap=True
+    )
     raise typer.Exit(code)
 
 
 def _run(fn: Any) -> Any:
-    """Run a command body, mapping library errors to exit codes with no traceback."""
+    """Run a command body, mapping library errors to exit codes with no traceback.
+
+    An unexpected exception (a bug) exits 1 with its type and message; set
+    ``CLOUDTRAJ_DEBUG=1`` to see its traceback instead.
+    """
     from cloudtraj.errors import CloudtrajError, InputError, NoPlanError
 
     try:
         return fn()
+    except (typer.Exit, typer.Abort):
+        raise
+    except KeyboardInterrupt:
+        _fail(130, "interrupted")
     except InputError as exc:
         _fail(2, str(exc))
     except NoPlanError as exc:
         _fail(1, f"no plan: {exc}")
     except CloudtrajError as exc:
         _fail(1, str(exc))
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        _fail(2, f"{exc.filename}: {exc.strerror}")
+    except OSError as exc:
+        _fail(2, f"{exc.filename or ''}: {exc.strerror or exc}")
+    except Exception as exc:  # noqa: BLE001 - a bug: one line, not a traceback
+        if os.environ.get("CLOUDTRAJ_DEBUG"):
+            raise
+        _fail(1, f"internal error {type(exc).__name__}: {exc} (CLOUDTRAJ_DEBUG=1 shows where)")
 
 
-def _cell(path: str) -> Any:
+def _cell(path: str, allow_outside: bool = False) -> Any:
     from cloudtraj.workcell.cell import Workcell
 
-    return Workcell.demo() if path == "demo" else Workcell.from_yaml(path)
+    if path == "demo":
+        return Workcell.demo()
+    return Workcell.from_yaml(path, allow_outside=allow_outside)
+
+
+AllowOutside = Annotated[
+    bool,
+    typer.Option(
+        "--allow-outside",
+        help="Accept paths in the cell file outside its folder (absolute or '../').",
+    ),
+]
+
+
+def _bad(arg: str, msg: str, value: Any) -> None:
+    from cloudtraj.errors import InputError
+
+    raise InputError(msg, field=arg, value=value)
+
+
+def _int_in(arg: str, value: int | None, lo: int, hi: int) -> None:
+    if value is not None and not lo <= value <= hi:
+        _bad(arg, f"must be an integer in [{lo}, {hi}]", value)
+
+
+def _float_in(arg: str, value: float, lo: float, hi: float) -> None:
+    if not (math.isfinite(value) and lo <= value <= hi):
+        _bad(arg, f"must be a finite number in [{lo:g}, {hi:g}]", value)
+
+
+def _check_out_dir(out: Path, arg: str = "--out") -> None:
+    """``out`` is, or can be made, a writable folder: refuse before any work starts."""
+    p = Path(out)
+    if p.exists() and not p.is_dir():
+        _bad(arg, "is a file, not a folder", str(out))
+    q = p.absolute()
+    while not q.exists():
+        q = q.parent
+    if not q.is_dir():
+        _bad(arg, f"cannot make the folder: {q} is a file", str(out))
+    if not os.access(q, os.W_OK | os.X_OK):
+        _bad(arg, f"cannot write in {q}", str(out))
+
+
+def _check_out_file(out: Path, arg: str = "--out") -> None:
+    """``out`` can be written as a file (not a folder; its folder exists or can be made)."""
+    p = Path(out)
+    if p.is_dir():
+        _bad(arg, "is a folder, expected a file name", str(out))
+    _check_out_dir(p.parent if str(p.parent) else Path("."), arg)
 
 
 def _progress_bar(console: Any) -> Any:
@@ -116,16 +200,36 @@ def demo(
     def body() -> None:
         from cloudtraj.report.casestudy import run_case_study
 
+        _int_in("--seed", seed, 0, MAX_SEED)
+        _check_out_dir(out)
         cell = _cell("demo")
         console.print(f"[bold]{cell.name}[/]\n{cell.robot.describe()}")
-        with console.status("planning") as status:
-            study = run_case_study(
-                cell,
-                out,
-                quick=quick,
-                seed=seed,
-                progress=lambda m: status.update(f"planning: {m}"),
-            )
+        import signal
+
+        hit: list[bool] = []
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            hit.append(True)
+            raise KeyboardInterrupt
+
+        def say(msg: str) -> None:
+            if hit:  # a Ctrl-C that a lower layer turned into an "interrupted" result
+                raise KeyboardInterrupt
+            status.update(f"planning: {msg}")
+
+        import time
+
+        started = time.time() - 1.0  # file times may be rounded
+        old = signal.signal(signal.SIGINT, on_sigint)
+        try:
+            with console.status("planning") as status:
+                study = run_case_study(cell, out, quick=quick, seed=seed, progress=say)
+            if hit:
+                raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            _demo_interrupted(out, started)
+        finally:
+            signal.signal(signal.SIGINT, old)
         from rich.table import Table
 
         from cloudtraj.report.casestudy import fmt_jerk, table_rows
@@ -159,6 +263,34 @@ def demo(
     _run(body)
 
 
+def _demo_interrupted(out: Path, started: float) -> None:
+    """Ctrl-C in the demo: keep the finished cases, write no report, exit 130.
+
+    ``run_case_study`` stops at the interrupted case without saving it and writes the report
+    files only after every case; report files left in ``out`` by an earlier run are removed
+    (they would describe other results). ``out/INTERRUPTED.txt`` lists the cases kept.
+    """
+    cases = out / "cases"
+    done = []
+    if cases.is_dir():  # the cases this run finished (not those of an earlier run)
+        done = sorted(
+            p.name
+            for p in cases.iterdir()
+            if (p / "plan.json").is_file() and (p / "plan.json").stat().st_mtime >= started
+        )
+    for name in ("report.md", "report.html", "results.json", "viewer.html"):
+        (out / name).unlink(missing_ok=True)
+    if out.is_dir():
+        from cloudtraj._io import atomic_write_text
+
+        atomic_write_text(
+            out / "INTERRUPTED.txt",
+            "The demo was interrupted (Ctrl-C); no report was written.\n"
+            "Finished cases kept in cases/: " + (", ".join(done) or "none") + "\n",
+        )
+    _fail(130, f"interrupted; {len(done)} finished case(s) kept in {cases}, no report written")
+
+
 @app.command("plan")
 def plan_cmd(
     cell: CellArg,
@@ -186,6 +318,7 @@ def plan_cmd(
         int | None,
         typer.Option(help="Processes sharing the search (default: the allowed cores)."),
     ] = None,
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Plan one transfer; write plan.json, trajectory.csv, figures and viewer.html.
 
@@ -196,7 +329,27 @@ def plan_cmd(
     def body() -> None:
         from cloudtraj.planning.api import PlanOptions, plan
 
-        c = _cell(cell)
+        if profile not in PROFILES:
+            _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
+        if not (math.isfinite(alpha) and 0.0 <= alpha <= 1.0):
+            _bad("--alpha", "alpha must lie in [0, 1] (0: smoothest, 1: fastest)", alpha)
+        _int_in("--via", via, 1 if profile == "bspline" else 0, MAX_VIA)
+        _int_in("--pop-size", pop_size, 2, MAX_POP_SIZE)
+        _int_in("--generations", generations, 1, MAX_GENERATIONS)
+        _float_in("--dt", dt, MIN_DT, MAX_DT)
+        _int_in("--processes", processes, 1, MAX_PROCESSES)
+        _int_in("--seed", seed, 0, MAX_SEED)
+        if orientation not in ("slerp", "joint"):
+            _bad("--orientation", "expected slerp or joint", orientation)
+        if lead not in ("wrist", "flange", "tcp"):
+            _bad("--lead", "expected wrist, flange or tcp", lead)
+        if from_ == to:
+            _bad("--to", "is the start station: a transfer needs two different stations", to)
+        _check_out_dir(out)
+        c = _cell(cell, allow_outside)
+        for arg, name in (("--from", from_), ("--to", to)):
+            if name not in c.stations:
+                _bad(arg, f"no station named '{name}'; the cell has {', '.join(c.stations)}", name)
         opts = PlanOptions(
             pop_size=pop_size, generations=generations, dt=dt, orientation=orientation, lead=lead
         )
@@ -252,6 +405,7 @@ def check(
     traj: Annotated[
         Path, typer.Argument(help="CSV with columns t, q1..q6 (rad), optionally more.")
     ],
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Check a joint trajectory against the limits and collisions (1 ms resampling).
 
@@ -263,19 +417,39 @@ def check(
         import numpy as np
         from scipy.interpolate import make_interp_spline
 
+        from cloudtraj.errors import InputError
         from cloudtraj.planning.verify import verify
         from cloudtraj.report.export import read_joint_csv
 
-        c = _cell(cell)
         t, q = read_joint_csv(traj)
+        if len(t) < 2:
+            raise InputError(
+                f"holds {len(t)} row: a trajectory needs at least 2 (t, q1..qn) rows",
+                file=str(traj),
+            )
+        if not t[-1] - t[0] <= MAX_CHECK_SAMPLES * 0.001:
+            raise InputError(
+                f"spans {t[-1] - t[0]:.6g} s: more than {MAX_CHECK_SAMPLES:,} samples at 1 ms "
+                f"(at most {MAX_CHECK_SAMPLES * 0.001:g} s)",
+                file=str(traj),
+                field="t",
+            )
+        c = _cell(cell, allow_outside)
         n = c.robot.n_joints
         if q.shape[1] < n:
-            from cloudtraj.errors import InputError
-
             raise InputError(
                 f"needs {n} joint columns q1..q{n}, found {q.shape[1]}", file=str(traj)
             )
         q = q[:, :n]
+        far = np.argwhere(~(np.abs(q) <= 1e3))
+        if len(far):
+            r, j = (int(v) for v in far[0])
+            raise InputError(
+                "joint angles must lie within +-1000 rad",
+                file=str(traj),
+                field=f"data row {r + 1}, column q{j + 1}",
+                value=float(q[r, j]),
+            )
         k = min(5, len(t) - 1)
         spl = make_interp_spline(t, q, k=k)
         tt = np.arange(t[0], t[-1] + 1e-12, 0.001)
@@ -347,10 +521,10 @@ def export(
     console = _console()
 
     def body() -> None:
-        import json
         import re
 
         from cloudtraj.errors import InputError
+        from cloudtraj.planning.result import read_plan_files
         from cloudtraj.report import export as ex
 
         if format not in ("rapid", "ros", "csv"):
@@ -360,25 +534,15 @@ def export(
                 f"--format {format} takes one plan.json, got {len(plan_json)}",
                 field="PLAN_JSON",
             )
+        # everything is read and checked before any writer runs
         plans = []
         for pj in plan_json:
-            if not pj.is_file():
-                raise InputError("file not found", file=str(pj))
-            try:
-                meta = json.loads(pj.read_text())
-            except json.JSONDecodeError as exc:
-                raise InputError(f"not valid JSON: {exc}", file=str(pj)) from None
-            if not isinstance(meta, dict):
-                raise InputError("expected a JSON object", file=str(pj))
-            csv_path = pj.parent / "trajectory.csv"
-            if not csv_path.is_file():
-                raise InputError(
-                    "the plan's trajectory.csv is missing beside it", file=str(csv_path)
-                )
-            plans.append((pj, meta, ex.read_trajectory_csv(csv_path)))
+            meta, data = read_plan_files(pj)
+            plans.append((pj, meta, data))
         pj0, meta0, data0 = plans[0]
         suffix = {"rapid": ".mod", "ros": ".yaml", "csv": ".csv"}[format]
         dest = out or pj0.with_name(f"plan_{format}{suffix}")
+        _check_out_file(dest)
         t, q = data0["t"], data0["q"]
         if format == "ros":
             n = q.shape[1]
@@ -464,6 +628,7 @@ def export(
 def cell_cmd(
     cell: CellArg,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cell_out"),
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Draw a cell (top and isometric maps, viewer) and check its stations before planning.
 
@@ -478,7 +643,8 @@ def cell_cmd(
         from cloudtraj.report.casestudy import scene_clouds
         from cloudtraj.report.viewer import write_viewer
 
-        c = _cell(cell)
+        _check_out_dir(out)
+        c = _cell(cell, allow_outside)
         console.print(repr(c))
         q0 = c.station_q(next(iter(c.stations)))
         clouds = scene_clouds(c, q0)
@@ -567,10 +733,14 @@ def batch(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("batch_out"),
     scheduler: Annotated[str | None, typer.Option(help="Address of a Dask scheduler.")] = None,
     workers: Annotated[
-        int | None, typer.Option(help="Local worker processes (default: cores).")
+        int | None, typer.Option(help="Local worker processes (default: cores; 0: serial).")
     ] = None,
+    allow_outside: AllowOutside = False,
 ) -> None:
     """Run many plans on a Dask cluster (local by default) and write a summary.
+
+    Exits 1 when any job failed (each failure is printed), 0 otherwise (infeasible plans
+    are results, not failures).
 
     Example: [bold]cloudtraj batch jobs.yaml --out batch_out --workers 2[/]
     """
@@ -579,19 +749,44 @@ def batch(
     def body() -> None:
         from cloudtraj.batch import main_batch
 
-        results = main_batch(jobs, out, scheduler=scheduler, workers=workers)
+        _int_in("--workers", workers, 0, MAX_PROCESSES)
+        _check_out_dir(out)
+        results = main_batch(
+            jobs, out, scheduler=scheduler, workers=workers, allow_outside=allow_outside
+        )
         bad = [r for r in results if getattr(r, "status", "") == "failed"]
+        for r in bad:
+            console.print(f"  FAILED {r.name}: {r.reason}", soft_wrap=True)
         console.print(f"{len(results)} jobs, {len(bad)} failed; wrote {out}/summary.md")
+        if bad:
+            _fail(1, f"{len(bad)} of {len(results)} jobs failed (listed above)")
 
     _run(body)
 
 
-def main() -> None:
-    """Console-script entry point."""
+def main(argv: list[str] | None = None) -> None:
+    """Console-script entry point: exits 0, 1, 2 (bad input, one line) or 130 (Ctrl-C)."""
     try:
-        app()
-    except KeyboardInterrupt:
+        rv = app(args=argv, standalone_mode=False)
+    except (KeyboardInterrupt, typer.Abort):
         sys.exit(130)
+    except Exception as exc:
+        # a wrong option or value found by the parser (typer's vendored click UsageError,
+        # exit code 2): one line instead of the usage panel
+        if getattr(exc, "exit_code", None) != 2 or not hasattr(exc, "format_message"):
+            raise
+        from rich.console import Console
+
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        msg = " ".join(str(exc.format_message()).split())
+        from rich.markup import escape
+
+        Console(stderr=True, highlight=False).print(
+            f"[bold red]error:[/] {escape(msg + hint)}", soft_wrap=True
+        )
+        sys.exit(2)
+    sys.exit(rv if isinstance(rv, int) else 0)
 
 
 if __name__ == "__main__":

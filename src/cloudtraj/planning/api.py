@@ -236,11 +236,12 @@ def plan(
             pre = genetic_search(
                 sub, pop_size=opts.pop_size, generations=opts.generations, seed=seed
             )
+            if pre.interrupted:  # Ctrl-C in the warm start stops the plan: nothing to return
+                raise KeyboardInterrupt
             xs = pre.x
-            if not pre.interrupted:
-                if opts.refine_iterations:
-                    xs = pattern_search(sub, xs, iterations=opts.refine_iterations)
-                xs = time_scale(sub, xs, opts.verify_dt)
+            if opts.refine_iterations:
+                xs = pattern_search(sub, xs, iterations=opts.refine_iterations)
+            xs = time_scale(sub, xs, opts.verify_dt)
             problem.extra_seeds = problem.seed_from_path(sub.decode(xs[None]).traj[0])[None]
             problem.evaluations += sub.evaluations
         search = genetic_search(
