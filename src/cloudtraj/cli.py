@@ -361,16 +361,22 @@ def retime(
     vmax: Annotated[str, typer.Option(help="Velocity limits, comma separated, rad/s.")],
     amax: Annotated[str, typer.Option(help="Acceleration limits, rad/s^2.")],
     jmax: Annotated[str, typer.Option(help="Jerk limits, rad/s^3.")],
-    alpha: Annotated[float, typer.Option(help="Weight of time in eq. 6.2.")] = 0.5,
+    alpha: Annotated[
+        float, typer.Option(help="Weight of time in eq. 6.2 (1 = minimum time).")
+    ] = 0.5,
+    knots: Annotated[int, typer.Option(help="Pieces per waypoint interval (0 = default).")] = 0,
     out: Annotated[Path, typer.Option(help="Output CSV of the sampled trajectory.")] = Path(
         "retimed.csv"
     ),
-    dt: Annotated[float, typer.Option(help="Output sample step, s.")] = 0.01,
+    dt: Annotated[str, typer.Option(help="Output sample step, s (positive).")] = "0.01",
 ) -> None:
-    """Time-jerk retiming of a quintic B-spline through given joint waypoints.
+    """Jerk-limited time-jerk retiming through given joint waypoints (rest at both ends).
+
+    The waypoint velocities and accelerations are chosen with the intervals; two
+    waypoints at --alpha 1 give the exact time-optimal (double-S) motion.
 
     Example: [bold]cloudtraj retime wp.csv --vmax 1.9,1.5,1.5,3.3,2.4,4
-    --amax 5,5,7,40,27,59 --jmax 50,50,70,400,270,590[/]
+    --amax 5,5,7,40,27,59 --jmax 50,50,70,400,270,590 --alpha 1[/]
     """
     console = _console()
 
@@ -380,6 +386,7 @@ def retime(
         from cloudtraj.errors import InputError
         from cloudtraj.report.export import to_csv
         from cloudtraj.trajectory.retime import retime as _retime
+        from cloudtraj.trajectory.retime import sample_times
 
         if not waypoints.is_file():
             raise InputError("file not found", file=str(waypoints))
@@ -389,21 +396,48 @@ def retime(
             raise InputError(
                 f"expected numeric rows of joint angles: {exc}", file=str(waypoints)
             ) from None
+        if not np.all(np.isfinite(wp)):
+            i = int(np.argwhere(~np.isfinite(wp))[0][0])
+            raise InputError(
+                f"row {i + 1} holds NaN or inf; expected finite joint angles",
+                file=str(waypoints),
+                field="waypoints",
+            )
 
         def vec(s: str, name: str) -> Any:
             try:
-                return np.array([float(x) for x in s.split(",")])
+                arr = np.array([float(x) for x in s.split(",")])
             except ValueError:
                 raise InputError("expected comma-separated numbers", field=name, value=s) from None
+            if not np.all(np.isfinite(arr)):
+                raise InputError("expected finite numbers (no NaN or inf)", field=name, value=s)
+            if np.any(arr <= 0.0):
+                raise InputError("expected positive limits", field=name, value=s)
+            return arr
 
-        traj = _retime(wp, vec(vmax, "--vmax"), vec(amax, "--amax"), vec(jmax, "--jmax"), alpha)
-        T = float(traj.duration)
-        t = np.linspace(0, T, int(np.ceil(T / dt)) + 1)
+        lims = [vec(v, n) for v, n in ((vmax, "--vmax"), (amax, "--amax"), (jmax, "--jmax"))]
+        try:
+            step = float(dt)
+        except ValueError:
+            raise InputError(
+                "expected a positive number of seconds", field="--dt", value=dt
+            ) from None
+        if not (np.isfinite(step) and step > 0.0):
+            raise InputError("expected a positive finite number of seconds", field="--dt", value=dt)
+        if knots < 0:
+            raise InputError(
+                "expected 0 (default) or a positive count", field="--knots", value=knots
+            )
+        traj = _retime(wp, *lims, alpha, knots=knots or None)
+        t = sample_times(traj, step, name="--dt")
         s = traj.sample(t)
         to_csv(out, t, s.q, s.qd, s.qdd, s.qddd)
+        T = float(traj.duration)
         console.print(
-            f"duration {T:.4f} s, intervals {np.round(traj.segment_times, 4).tolist()} s, "
-            f"jerk integral {float(traj.jerk_integral().sum()):.4g}; wrote {out}"
+            f"duration {T:.4f} s, waypoint intervals "
+            f"{np.round(traj.info.intervals, 4).tolist()} s, "
+            f"jerk integral {float(traj.jerk_integral().sum()):.4g} ({traj.info.method}); "
+            f"wrote {len(t)} samples to {out}"
         )
 
     _run(body)

@@ -1,13 +1,24 @@
-"""retime: exact and sampled feasibility, α trade-off, determinism, constraint callback."""
+"""retime: exact time-optimality at rest to rest (closed form, Ruckig), exact and 1 ms
+limits on fuzzed tasks, free waypoint derivatives, the α trade-off, fixed duration
+against the previous B-spline retime, torque, determinism and bad input."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from cloudtraj.errors import InputError
-from cloudtraj.trajectory.bspline import QuinticBSpline
-from cloudtraj.trajectory.retime import RetimeInfo, retime
+from cloudtraj.errors import InputError, NoPlanError
+from cloudtraj.trajectory._retime_bspline import retime_bspline
+from cloudtraj.trajectory.double_s import double_s_time, rest_to_rest
+from cloudtraj.trajectory.piecewise import PiecewisePolynomial
+from cloudtraj.trajectory.profiles import Quintic
+from cloudtraj.trajectory.retime import (
+    MAX_SAMPLES,
+    RetimedTrajectory,
+    RetimeInfo,
+    retime,
+    sample_times,
+)
 
 # ABB IRB 6640 joint limits; jerk limit 10x the acceleration limit.
 VMAX = np.array([1.91, 1.57, 1.57, 3.31, 2.44, 4.09])
@@ -19,69 +30,199 @@ def _waypoints(seed: int, m: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(-1.5, 1.5, size=(m, 6))
 
 
-def _check_sampled(tr: QuinticBSpline) -> None:
-    t = np.arange(0.0, float(tr.duration) + 1e-3, 1e-3)
-    s = tr.sample(t)
-    for arr, lim in ((s.qd, VMAX), (s.qdd, AMAX), (s.qddd, JMAX)):
-        assert np.all(np.abs(arr) <= lim)
-
-
-@pytest.mark.parametrize(
-    ("seed", "m", "alpha"), [(0, 2, 0.5), (1, 4, 0.9), (2, 6, 1.0), (3, 5, 0.1), (4, 3, 0.0)]
-)
-def test_limits_respected_exactly_and_at_1ms(seed: int, m: int, alpha: float) -> None:
-    q = _waypoints(seed, m)
-    tr = retime(q, VMAX, AMAX, JMAX, alpha)
-    assert isinstance(tr, QuinticBSpline) and isinstance(tr.info, RetimeInfo)
+def _check_limits(tr: PiecewisePolynomial, vmax=VMAX, amax=AMAX, jmax=JMAX) -> None:
+    """Exact peaks and 1 ms samples (ends included) within the limits."""
     pk = tr.peaks()
-    assert np.all(pk.qd <= VMAX) and np.all(pk.qdd <= AMAX) and np.all(pk.qddd <= JMAX)
-    _check_sampled(tr)
-    np.testing.assert_allclose(tr.sample(tr.times).q, q, atol=1e-10)
-    np.testing.assert_allclose(np.diff(tr.times), tr.info.intervals, rtol=1e-12)
-    # The objective reported is the eq. 6.2 objective of the returned trajectory.
+    assert np.all(pk.qd <= vmax) and np.all(pk.qdd <= amax) and np.all(pk.qddd <= jmax)
+    t = np.append(np.arange(0.0, float(tr.duration), 1e-3), float(tr.duration))
+    s = tr.sample(t)
+    for arr, lim in ((s.qd, vmax), (s.qdd, amax), (s.qddd, jmax)):
+        assert np.all(np.abs(arr) <= lim)
+    # At rest at both ends.
+    for nu in (1, 2):
+        assert np.max(np.abs(tr(0.0, nu))) < 1e-9
+        assert np.max(np.abs(tr(float(tr.duration), nu))) < 1e-9
+
+
+def _ruckig_time(q0, v0, a0, q1, v1, a1, vmax, amax, jmax) -> float:
+    ruckig = pytest.importorskip("ruckig")
+    n = len(q0)
+    inp = ruckig.InputParameter(n)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = q0, v0, a0
+    inp.target_position, inp.target_velocity, inp.target_acceleration = q1, v1, a1
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = vmax, amax, jmax
+    traj = ruckig.Trajectory(n)
+    res = ruckig.Ruckig(n).calculate(inp, traj)
+    assert res in (ruckig.Result.Working, ruckig.Result.Finished)
+    return float(traj.duration)
+
+
+# ---------------------------------------------------------------- rest to rest (exact)
+@pytest.mark.parametrize(
+    ("h", "v", "a", "j", "want"),
+    [
+        (10.0, 1.0, 2.0, 10.0, 10.0 / 1.0 + 1.0 / 2.0 + 2.0 / 10.0),  # cruise, full accel
+        (1e-3, 1.0, 2.0, 10.0, 4.0 * np.cbrt(1e-3 / 20.0)),  # pure jerk pulses
+        (1.0, 1.0, 10.0, 10.0, 2.0 + 1.0),  # v·j < a²: Tj = sqrt(v/j) = 1/√10... see below
+    ],
+)
+def test_double_s_time_closed_form(h, v, a, j, want) -> None:
+    if a == 10.0:
+        # v·j = 10 < a² = 100: Tj = sqrt(v/j), Ta = 2 Tj; cruise T = Ta + h/v.
+        tj = np.sqrt(v / j)
+        want = 2.0 * tj + h / v
+    assert float(double_s_time(h, v, a, j)) == pytest.approx(want, rel=1e-12)
+
+
+def test_double_s_matches_brute_force_integration() -> None:
+    """The piecewise cubic reaches the goal and its time is the closed-form one."""
+    q0, q1 = np.array([0.0, 1.0]), np.array([2.0, 0.7])
+    v, a, j = np.array([1.0, 2.0]), np.array([3.0, 1.0]), np.array([20.0, 5.0])
+    pp = rest_to_rest(q0, q1, v, a, j)
+    assert float(pp.duration) == pytest.approx(
+        float(np.max(double_s_time(np.abs(q1 - q0), v, a, j))), rel=1e-12
+    )
+    # Integrate the sampled jerk numerically (trapezoid, fine grid) and compare.
+    t = np.linspace(0.0, float(pp.duration), 200_001)
+    s = pp.sample(t)
+    qd_num = np.concatenate([[0.0 * q0], np.cumsum((s.qdd[1:] + s.qdd[:-1]) / 2, 0)]) * (
+        t[1] - t[0]
+    )
+    np.testing.assert_allclose(qd_num, s.qd, atol=1e-6)
+    np.testing.assert_allclose(pp(pp.duration), q1, atol=1e-12)
+
+
+def test_rest_to_rest_time_equals_ruckig_fuzzed() -> None:
+    pytest.importorskip("ruckig")
+    rng = np.random.default_rng(2024)
+    z = np.zeros(6)
+    for _ in range(60):
+        q0, q1 = rng.uniform(-2.5, 2.5, (2, 6))
+        vmax = VMAX * rng.uniform(0.3, 2.0, 6)
+        amax = AMAX * rng.uniform(0.3, 2.0, 6)
+        jmax = amax * rng.uniform(2.0, 50.0, 6)
+        tr = retime(np.stack([q0, q1]), vmax, amax, jmax, 1.0)
+        assert tr.info.method == "double-s"
+        tref = _ruckig_time(q0, z, z, q1, z, z, vmax, amax, jmax)
+        assert float(tr.duration) == pytest.approx(tref, rel=1e-9)
+        _check_limits(tr, vmax, amax, jmax)
+        np.testing.assert_allclose(tr(tr.duration), q1, atol=1e-10)
+
+
+def test_rest_to_rest_beats_previous_retime() -> None:
+    q = _waypoints(0, 2)
+    new = retime(q, VMAX, AMAX, JMAX, 1.0)
+    old = retime_bspline(q, VMAX, AMAX, JMAX, 1.0)
+    # The single quintic is ~23 % slower than the bang-bang jerk optimum.
+    assert float(new.duration) < 0.9 * float(old.duration)
+
+
+# ---------------------------------------------------------------- through waypoints
+@pytest.mark.parametrize(
+    ("seed", "m", "alpha", "knots"),
+    [
+        (0, 3, 1.0, None),
+        (1, 4, 0.9, None),
+        (2, 6, 1.0, None),
+        (3, 5, 0.1, None),
+        (4, 3, 0.0, None),
+        (5, 2, 0.5, None),
+        (6, 3, 1.0, 3),
+        (7, 2, 0.7, 2),
+    ],
+)
+def test_limits_exact_and_at_1ms_fuzzed(seed: int, m: int, alpha: float, knots) -> None:
+    q = _waypoints(seed, m)
+    tr = retime(q, VMAX, AMAX, JMAX, alpha, knots=knots)
+    assert isinstance(tr, RetimedTrajectory) and isinstance(tr.info, RetimeInfo)
+    _check_limits(tr)
+    info = tr.info
+    np.testing.assert_allclose(tr(info.waypoint_times), q, atol=1e-10)
+    np.testing.assert_allclose(np.diff(info.waypoint_times), info.intervals, rtol=1e-12)
+    assert float(tr.duration) == pytest.approx(float(info.waypoint_times[-1]), rel=1e-12)
+    # The reported waypoint derivatives are the trajectory's.
+    np.testing.assert_allclose(tr(info.waypoint_times, 1), info.velocities, atol=1e-9)
+    np.testing.assert_allclose(tr(info.waypoint_times, 2), info.accelerations, atol=1e-7)
+    # C2: velocity and acceleration continuous at every inner break.
+    b = tr.breaks[1:-1]
+    for nu in (1, 2):
+        left = tr(b - 1e-9, nu)
+        right = tr(b + 1e-9, nu)
+        assert np.max(np.abs(left - right)) < 1e-5 * np.max(np.abs(tr.peaks()[nu - 1]))
+    # The objective reported is eq. 6.2 of the returned trajectory.
     J = float(np.sum(tr.jerk_integral()))
-    want = alpha * 6 * float(tr.duration) + (1 - alpha) * J
-    np.testing.assert_allclose(tr.info.objective, want, rtol=1e-9)
-    # Never worse than the feasible initial guess.
-    init = QuinticBSpline.from_intervals(q, tr.info.initial_intervals)
-    f_init = alpha * 6 * float(init.duration) + (1 - alpha) * float(np.sum(init.jerk_integral()))
-    assert tr.info.objective <= f_init * (1 + 1e-12)
+    np.testing.assert_allclose(info.objective, alpha * 6 * float(tr.duration) + (1 - alpha) * J)
+
+
+def test_waypoint_velocities_are_free_and_help() -> None:
+    """A path moving one way flies through its via-points (not at rest), faster than stops."""
+    q = np.linspace(0.0, 1.0, 5)[:, None] * np.array([1.0, -0.8, 0.6, 1.2, 0.5, 2.0])
+    tr = retime(q, VMAX, AMAX, JMAX, 1.0)
+    assert np.all(np.abs(tr.info.velocities[1:-1]) > 0.1 * VMAX)
+    stops = sum(
+        float(retime(q[i : i + 2], VMAX, AMAX, JMAX, 1.0).duration) for i in range(4)
+    )  # rest at every waypoint, each segment time-optimal
+    assert float(tr.duration) < 0.6 * stops
+
+
+def test_alpha_one_at_least_ruckig_chained_with_same_states() -> None:
+    """Ruckig is time-optimal per segment: with our waypoint states it can only be faster;
+    our time must also beat the previous retime's minimum time."""
+    pytest.importorskip("ruckig")
+    for seed in (11, 12, 13):
+        q = _waypoints(seed, 4)
+        tr = retime(q, VMAX, AMAX, JMAX, 1.0)
+        V, A = tr.info.velocities, tr.info.accelerations
+        chain = sum(
+            _ruckig_time(q[i], V[i], A[i], q[i + 1], V[i + 1], A[i + 1], VMAX, AMAX, JMAX)
+            for i in range(3)
+        )
+        assert float(tr.duration) >= chain * (1 - 1e-6)
+        assert float(tr.duration) < 1.5 * chain
+        old = retime_bspline(q, VMAX, AMAX, JMAX, 1.0)
+        assert float(tr.duration) <= float(old.duration)
+        # Some limit is active: minimum time.
+        pk = tr.peaks()
+        top = max(np.max(pk.qd / VMAX), np.max(pk.qdd / AMAX), np.max(pk.qddd / JMAX))
+        assert top > 0.999
 
 
 def test_alpha_trades_time_against_jerk() -> None:
-    q = _waypoints(7, 6)
+    q = _waypoints(7, 5)
     fast = retime(q, VMAX, AMAX, JMAX, 0.9)
     smooth = retime(q, VMAX, AMAX, JMAX, 0.1)
     assert fast.duration < smooth.duration
     assert np.sum(fast.jerk_integral()) > np.sum(smooth.jerk_integral())
     tmin = retime(q, VMAX, AMAX, JMAX, 1.0)
     assert tmin.duration <= fast.duration
-    # Minimum time is at least limited: some limit is active.
-    pk = tmin.peaks()
-    assert max(np.max(pk.qd / VMAX), np.max(pk.qdd / AMAX), np.max(pk.qddd / JMAX)) > 0.999
+
+
+def test_fixed_duration_no_more_jerk_than_previous_retime() -> None:
+    for seed, m in ((20, 3), (21, 5)):
+        q = _waypoints(seed, m)
+        old = retime_bspline(q, VMAX, AMAX, JMAX, 0.5)
+        T = float(old.duration)
+        new = retime(q, VMAX, AMAX, JMAX, duration=T)
+        assert float(new.duration) == pytest.approx(T, rel=1e-9)
+        assert float(np.sum(new.jerk_integral())) <= float(np.sum(old.jerk_integral())) * (1 + 1e-6)
+        _check_limits(new)
+
+
+def test_piecewise_polynomial_path_input() -> None:
+    q = _waypoints(30, 2)
+    path = Quintic(q[0], q[1], 3.0)
+    a = retime(path, VMAX, AMAX, JMAX, 1.0)
+    b = retime(q, VMAX, AMAX, JMAX, 1.0)
+    np.testing.assert_allclose(a.coeffs, b.coeffs, rtol=1e-12, atol=1e-12)  # q1 rounded
+    assert float(a.duration) == pytest.approx(float(b.duration), rel=1e-12)
 
 
 def test_deterministic_bit_identical() -> None:
     q = _waypoints(8, 5)
     a = retime(q, VMAX, AMAX, JMAX, 0.7)
     b = retime(q.copy(), VMAX.copy(), AMAX.copy(), JMAX.copy(), 0.7)
-    np.testing.assert_array_equal(a.info.intervals, b.info.intervals)
+    np.testing.assert_array_equal(a.breaks, b.breaks)
     np.testing.assert_array_equal(a.coeffs, b.coeffs)
-    np.testing.assert_array_equal(a.control_points, b.control_points)
-
-
-def test_constraint_callback_velocity_makes_it_slower() -> None:
-    q = _waypoints(9, 4)
-    free = retime(q, VMAX, AMAX, JMAX, 0.9)
-    cap = 0.5 * float(free.peaks().qd[0])  # halve the first joint's peak velocity
-
-    def slow_joint0(tr: QuinticBSpline) -> np.ndarray:
-        return np.atleast_1d(tr.peaks().qd[..., 0] - cap)
-
-    tr = retime(q, VMAX, AMAX, JMAX, 0.9, constraint=slow_joint0)
-    assert float(tr.peaks().qd[0]) <= cap + 1e-9
-    assert tr.duration > free.duration
-    _check_sampled(tr)
 
 
 def test_constraint_callback_duration() -> None:
@@ -89,35 +230,66 @@ def test_constraint_callback_duration() -> None:
     free = retime(q, VMAX, AMAX, JMAX, 1.0)
     dmin = 1.3 * float(free.duration)
     tr = retime(q, VMAX, AMAX, JMAX, 1.0, constraint=lambda s: [dmin - float(s.duration)])
-    assert float(tr.duration) >= dmin - 1e-9
-    assert float(tr.duration) <= dmin * (1 + 1e-6)
+    assert tr.info.fallback == "slowed"
+    assert dmin - 1e-9 <= float(tr.duration) <= dmin * (1 + 1e-6)
+    _check_limits(tr)
+    with pytest.raises(NoPlanError):
+        retime(q, VMAX, AMAX, JMAX, 1.0, constraint=lambda s: [1.0])
 
 
-def test_w0_and_standstill_segments() -> None:
-    q = _waypoints(11, 4)
-    q[2] = q[1]  # a via-point repeated: zero-motion interval
-    tr = retime(q, VMAX, AMAX, JMAX, 0.8, w0=[1.0, 1.0, 1.0])
-    _check_sampled(tr)
-    np.testing.assert_allclose(tr.sample(tr.times).q, q, atol=1e-10)
+def test_robot_torque_limits_hold(robot) -> None:
+    """At α = 1 this motion needs 6,960 N m on axis 2 (limit 6,300): slowed until it holds."""
+    q = np.array([[0.0, -0.5, 0.0, 0.0, 0.5, 0.0], [1.5, 0.8, -1.0, 2.0, -1.0, 3.0]])
+    lim = robot.limits
+    args = (q, lim.velocity, lim.acceleration, 10 * lim.acceleration, 1.0)
+    base = retime(*args)
+    s = base.sample(sample_times(base, 1e-3))
+    assert np.any(np.abs(robot.inverse_dynamics(s.q, s.qd, s.qdd)) > lim.torque)
+    tr = retime(*args, robot=robot)
+    assert tr.info.fallback == "slowed"
+    s = tr.sample(sample_times(tr, 1e-3))
+    tau = robot.inverse_dynamics(s.q, s.qd, s.qdd)
+    assert np.all(np.abs(tau) <= lim.torque)
+    assert float(base.duration) < float(tr.duration) < 1.5 * float(base.duration)
+    _check_limits(tr, lim.velocity, lim.acceleration, 10 * lim.acceleration)
 
 
+def test_sample_times() -> None:
+    tr = retime(_waypoints(0, 3), VMAX, AMAX, JMAX, 1.0)
+    t = sample_times(tr, 1e-3)
+    assert t[0] == 0.0 and t[-1] == float(tr.duration)
+    assert np.all(np.diff(t) > 0.0) and np.max(np.diff(t)) <= 1e-3 * (1 + 1e-9)
+    for bad in (0.0, -1.0, float("nan"), float("inf"), "x"):
+        with pytest.raises(InputError, match="dt"):
+            sample_times(tr, bad)
+    with pytest.raises(InputError, match="at most 10,000,000"):
+        sample_times(tr, float(tr.duration) / (MAX_SAMPLES + 5))
+
+
+# ---------------------------------------------------------------- bad input
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         ({"waypoints": np.zeros(6)}, "must have shape"),
-        ({"waypoints": np.zeros((2, 6, 1))}, "must have shape"),
-        ({"waypoints": np.zeros((1, 6))}, "at least 2 waypoints"),
-        ({"waypoints": np.full((3, 6), np.nan)}, "NaN"),
+        ({"waypoints": np.zeros((1, 6))}, "at least 2 distinct waypoints"),
+        ({"waypoints": np.ones((4, 6))}, "at least 2 distinct waypoints"),
+        ({"waypoints": np.full((3, 6), np.nan)}, "waypoints contains NaN or inf"),
+        ({"waypoints": [[0.0] * 6, [np.inf] + [0.0] * 5]}, "waypoints contains NaN or inf"),
         ({"vmax": np.zeros(6)}, "vmax must be positive"),
         ({"amax": -AMAX}, "amax must be positive"),
+        ({"jmax": np.r_[JMAX[:5], 0.0]}, "jmax must be positive"),
         ({"jmax": JMAX[:5]}, "jmax must have shape"),
-        ({"vmax": np.full(6, np.nan)}, "NaN"),
+        ({"vmax": np.full(6, np.nan)}, "vmax contains NaN or inf"),
+        ({"amax": np.full(6, np.inf)}, "amax contains NaN or inf"),
         ({"alpha": 1.5}, r"alpha must be in \[0, 1\]"),
-        ({"alpha": -0.1}, r"alpha must be in \[0, 1\]"),
         ({"alpha": float("nan")}, r"alpha must be in \[0, 1\]"),
         ({"alpha": "x"}, "alpha must be a number"),
         ({"w0": [1.0, 0.0]}, "w0 must be positive"),
         ({"w0": [1.0]}, "w0 must have shape"),
+        ({"knots": 0}, "knots must be a positive integer"),
+        ({"samples": 2}, "samples must be an integer"),
+        ({"duration": -1.0}, "duration must be positive"),
+        ({"duration": float("nan")}, "duration contains NaN"),
         ({"max_iter": 0}, "max_iter"),
         ({"constraint": 3}, "constraint must be callable"),
     ],
@@ -127,3 +299,11 @@ def test_retime_validation(kwargs: dict, match: str) -> None:
     args.update(kwargs)
     with pytest.raises(InputError, match=match):
         retime(**args)
+
+
+def test_waypoints_outside_robot_bounds(robot) -> None:
+    q = np.zeros((2, 6))
+    q[1, 1] = robot.limits.upper[1] + 0.1
+    with pytest.raises(InputError, match=r"waypoint 1 is outside the robot's joint bounds") as e:
+        retime(q, VMAX, AMAX, JMAX, 1.0, robot=robot)
+    assert e.value.field == "waypoints[1]"

@@ -588,7 +588,10 @@ def retime(
     if not np.all(np.isfinite(z)):
         traj, z, fallback = init_pp, z0, "initial"
     else:
-        traj, lam = _make_feasible(prob.to_pp(z), lim, only_up=True)
+        raw = prob.to_pp(z)
+        if D is not None:  # the equality holds to SLSQP's tolerance: make it exact
+            raw = time_scaled(raw, D / float(raw.duration))
+        traj, lam = _make_feasible(raw, lim, only_up=True)
         if lam != 1.0:
             fallback = "scaled"
         if _objective(traj, a, D) > _objective(init_pp, a, D):
