@@ -428,7 +428,7 @@ def retime(
             raise InputError(
                 "expected 0 (default) or a positive count", field="--knots", value=knots
             )
-        traj = _retime(wp, *lims, alpha, knots=knots or None)
+        traj = _retime(wp, lims[0], lims[1], lims[2], alpha, knots=knots or None)
         t = sample_times(traj, step, name="--dt")
         s = traj.sample(t)
         to_csv(out, t, s.q, s.qd, s.qdd, s.qddd)
