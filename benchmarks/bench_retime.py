@@ -10,9 +10,11 @@ Sections (ours and the alternative side by side):
    chose (target acceleration 0, and ours), and against TOPP-RA's time-optimal time
    (velocity and acceleration limits only, cubic spline through the waypoints over
    s ∈ [0, 1], ``ParametrizeConstAccel``). Targets: ≤ Ruckig chained, ≤ 1.25× TOPP-RA.
-   The same for ``knots=3`` (two extra free knots per interval) on a few paths.
+   The same paths with ``knots=1`` (no extra knot: one quintic per interval) and, on a
+   few of them, ``knots=3``.
 3. Compute: median wall time per 6-joint path with 5 waypoints on one core (BLAS
-   threads set to 1 before numpy is imported), beside TOPP-RA's for the same path.
+   threads set to 1 before numpy is imported), default and ``knots=1``, beside
+   TOPP-RA's for the same path.
 4. Smoothness at α = 0.5: the previous retime (C⁴ B-spline, intervals free) gives a
    duration T and a jerk integral J; ours with ``duration=T`` gives J' (target J' ≤ J).
 
@@ -152,32 +154,34 @@ def section_multi(count: int, knots: int | None, label: str) -> None:
     print(f"   limit or waypoint violations (exact peaks, 1 ms): {bad}")
 
 
+def _best_of(fn, repeats: int = 3) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
 def section_compute(count: int) -> None:
     rng = np.random.default_rng(3)
-    ours, theirs = [], []
+    ours, ours1, theirs = [], [], []
     for _ in range(count):
         q = rng.uniform(-1.5, 1.5, (5, 6))
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            retime(q, VMAX, AMAX, JMAX, 1.0)
-            best = min(best, time.perf_counter() - t0)
-        ours.append(best)
-        best = np.inf
-        for _ in range(3):
-            t0 = time.perf_counter()
-            toppra_solve(q, VMAX, AMAX)
-            best = min(best, time.perf_counter() - t0)
-        theirs.append(best)
+        ours.append(_best_of(lambda q=q: retime(q, VMAX, AMAX, JMAX, 1.0)))
+        ours1.append(_best_of(lambda q=q: retime(q, VMAX, AMAX, JMAX, 1.0, knots=1)))
+        theirs.append(_best_of(lambda q=q: toppra_solve(q, VMAX, AMAX)))
     print(f"\n3. compute, {count} random 6-joint paths with 5 waypoints, one core, best of 3")
-    print(
-        f"   median ms: ours (alpha=1, jerk-limited) {np.median(ours) * 1e3:.1f}   "
-        f"TOPP-RA (v/a only) {np.median(theirs) * 1e3:.1f}   (target: ours <= 20)"
-    )
-    print(
-        f"   90th percentile ms: ours {np.percentile(ours, 90) * 1e3:.1f}   "
-        f"TOPP-RA {np.percentile(theirs, 90) * 1e3:.1f}"
-    )
+    for name, arr in (
+        ("ours, alpha=1, default knots=2", ours),
+        ("ours, alpha=1, knots=1", ours1),
+        ("TOPP-RA (v/a only, no jerk)", theirs),
+    ):
+        print(
+            f"   {name:<32} median {np.median(arr) * 1e3:6.1f} ms   "
+            f"90th percentile {np.percentile(arr, 90) * 1e3:6.1f} ms"
+        )
+    print("   (target: ours <= 20 ms median)")
 
 
 def section_smooth(count: int) -> None:
@@ -213,7 +217,8 @@ def main() -> None:
     t0 = time.perf_counter()
     print("cloudtraj retime vs Ruckig (jerk-limited, time-optimal) and TOPP-RA (v/a only)")
     section_rest_to_rest(n1)
-    section_multi(n2, None, "default knots (1 per interval)")
+    section_multi(n2, None, "default knots=2 (1 extra free knot per interval)")
+    section_multi(n2, 1, "knots=1 (one quintic per interval)")
     section_multi(n5, 3, "knots=3 (2 extra free knots per interval)")
     section_compute(n3)
     section_smooth(n4)

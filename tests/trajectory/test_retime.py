@@ -155,14 +155,17 @@ def test_limits_exact_and_at_1ms_fuzzed(seed: int, m: int, alpha: float, knots) 
 
 
 def test_waypoint_velocities_are_free_and_help() -> None:
-    """A path moving one way flies through its via-points (not at rest), faster than stops."""
+    """Collinear waypoints: the via-points are flown through (not stopped at), and the
+    time lies between the exact optimum (one double-S from start to goal, a lower bound:
+    every motion through the via-points is also a motion from start to goal) and 1.1x it."""
     q = np.linspace(0.0, 1.0, 5)[:, None] * np.array([1.0, -0.8, 0.6, 1.2, 0.5, 2.0])
-    tr = retime(q, VMAX, AMAX, JMAX, 1.0)
-    assert np.all(np.abs(tr.info.velocities[1:-1]) > 0.1 * VMAX)
-    stops = sum(
-        float(retime(q[i : i + 2], VMAX, AMAX, JMAX, 1.0).duration) for i in range(4)
-    )  # rest at every waypoint, each segment time-optimal
-    assert float(tr.duration) < 0.6 * stops
+    for knots in (1, 2):
+        tr = retime(q, VMAX, AMAX, JMAX, 1.0, knots=knots)
+        assert np.all(np.abs(tr.info.velocities[1:-1]) > 0.1 * VMAX)
+        whole = float(np.max(double_s_time(np.abs(q[-1] - q[0]), VMAX, AMAX, JMAX)))
+        assert whole * (1 - 1e-9) <= float(tr.duration) <= 1.1 * whole
+        stops = sum(float(retime(q[i : i + 2], VMAX, AMAX, JMAX, 1.0).duration) for i in range(4))
+        assert float(tr.duration) < 0.6 * stops
 
 
 def test_alpha_one_at_least_ruckig_chained_with_same_states() -> None:
