@@ -51,6 +51,8 @@ __all__ = ["retime", "RetimeInfo", "RetimedTrajectory", "time_scaled", "sample_t
 
 FloatArray = NDArray[np.float64]
 
+_COARSE_ITER = 30
+
 #: Most samples :func:`sample_times` produces.
 MAX_SAMPLES = 10_000_000
 
@@ -243,6 +245,7 @@ class _Hermite:
         qscale = np.where(span > 0.0, span, 1.0)
         scale = np.stack([np.broadcast_to(qscale, (n,)), lim[0], lim[1]], axis=-1)
         self.base, self.free = base, free
+        self.free_flat = np.flatnonzero(free)
         self.scale_free = np.broadcast_to(scale, (K + 1, n, 3))[free]
         nfree = int(free.sum())
         self.nz = k + nfree
@@ -252,6 +255,11 @@ class _Hermite:
         self.interval_of_piece = np.repeat(np.arange(k), P)
         s = np.linspace(0.0, 1.0, S)
         self.N = [_basis_deriv(s, nu) for nu in (0, 1, 2, 3)]  # each (S, 6)
+        self.Nall = np.stack(self.N[1:])  # (3, S, 6)
+        self.NT = np.ascontiguousarray(self.Nall.transpose(0, 2, 1))[:, None]  # (3, 1, 6, S)
+        self.E_nu = (_E[None, :] - np.arange(1.0, 4.0)[:, None])[:, None, :]  # (3, 1, 6)
+        self.inv_lim = (1.0 / lim)[:, None, :]  # (3, 1, n)
+        self.nu_idx = np.arange(3)[:, None, None]
         self.S = S
         # Static Jacobian structure: rows (nu, K, s, n), state entries (K, n, l).
         pk = np.arange(K)[:, None, None]
@@ -284,7 +292,7 @@ class _Hermite:
     # -- layout
     def states(self, z: FloatArray) -> FloatArray:
         st = self.base.copy()
-        st[self.free] = z[self.k :] * self.scale_free
+        st.reshape(-1)[self.free_flat] = z[self.k :] * self.scale_free
         return st
 
     def pack(self, T: FloatArray, st: FloatArray) -> FloatArray:
@@ -314,22 +322,17 @@ class _Hermite:
         st = self.states(z)
         x = np.concatenate([st[:-1], st[1:]], axis=-1)  # (K, n, 6)
         # Constraint values: |q^(nu)|/lim at the sample of largest magnitude, (3, K, n).
-        c = np.empty((3, K, n))
-        dval_dx = np.empty((3, K, n, 6))
-        dval_dh = np.empty((3, K, n))
-        for i, nu in enumerate((1, 2, 3)):
-            hp = h[:, None] ** (_E - nu)  # (K, 6)
-            hp1 = (_E - nu) * h[:, None] ** (_E - nu - 1)
-            Nn = self.N[nu]  # (S, 6)
-            inv = 1.0 / self.lim[i]
-            vals = np.einsum("sl,Kl,Knl->Kns", Nn, hp, x)  # (K, n, S)
-            arg = np.argmax(np.abs(vals), axis=-1)  # (K, n)
-            v = np.take_along_axis(vals, arg[..., None], axis=-1)[..., 0]
-            sg = np.where(v >= 0.0, 1.0, -1.0) * inv  # d|v|/lim / dv
-            Ns = Nn[arg]  # (K, n, 6)
-            c[i] = np.abs(v) * inv
-            dval_dx[i] = sg[..., None] * Ns * hp[:, None, :]
-            dval_dh[i] = sg * np.sum(Ns * hp1[:, None, :] * x, axis=-1)
+        hp = h[None, :, None] ** self.E_nu  # (3, K, 6): h^(e_l - nu)
+        hp1 = self.E_nu * h[None, :, None] ** (self.E_nu - 1.0)
+        xh = x[None] * hp[:, :, None, :]  # (3, K, n, 6)
+        vals = xh @ self.NT  # (3, K, n, S)
+        arg = np.argmax(np.abs(vals), axis=-1)  # (3, K, n)
+        v = np.take_along_axis(vals, arg[..., None], axis=-1)[..., 0]
+        sg = np.where(v >= 0.0, 1.0, -1.0) * self.inv_lim  # d(|v|/lim)/dv
+        Ns = self.Nall[self.nu_idx, arg]  # (3, K, n, 6)
+        c = np.abs(v) * self.inv_lim
+        dval_dx = sg[..., None] * Ns * hp[:, :, None, :]
+        dval_dh = sg * np.sum(Ns * hp1[:, :, None, :] * x[None], axis=-1)
         dval_dx = dval_dx * self.scale_by_state[None]
         c = c.ravel()
         jac = np.zeros((self.nrow, self.nz))
@@ -511,7 +514,7 @@ def retime(
     P = int(P)
     if not (isinstance(samples, int | np.integer) and samples >= 3):
         raise InputError("samples must be an integer >= 3", field="samples", value=samples)
-    coarse_iter = 30
+    coarse_iter = _COARSE_ITER
     if max_iter is None:
         max_iter = 30 if a == 1.0 and duration is None else 200
     if not (isinstance(max_iter, int | np.integer) and max_iter >= 1):
