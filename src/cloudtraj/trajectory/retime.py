@@ -317,7 +317,7 @@ class _Hermite:
         if hit is not None:
             return hit
         self.n_eval += 1
-        k, K, n = self.k, self.K, self.n
+        k, n = self.k, self.n
         h = self.piece_h(z)
         st = self.states(z)
         x = np.concatenate([st[:-1], st[1:]], axis=-1)  # (K, n, 6)
