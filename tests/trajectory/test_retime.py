@@ -211,6 +211,17 @@ def test_fixed_duration_no_more_jerk_than_previous_retime() -> None:
         _check_limits(new)
 
 
+def test_repeated_waypoint_is_passed_once() -> None:
+    q = _waypoints(11, 4)
+    q[2] = q[1]
+    tr = retime(q, VMAX, AMAX, JMAX, 0.8, w0=[1.0, 1.0, 1.0])
+    ref = retime(q[[0, 1, 3]], VMAX, AMAX, JMAX, 0.8, w0=[1.0, 1.0])
+    np.testing.assert_array_equal(tr.coeffs, ref.coeffs)
+    assert tr.info.intervals[1] == 0.0 and tr.info.velocities.shape == (4, 6)
+    np.testing.assert_allclose(tr(tr.info.waypoint_times), q, atol=1e-10)
+    _check_limits(tr)
+
+
 def test_piecewise_polynomial_path_input() -> None:
     q = _waypoints(30, 2)
     path = Quintic(q[0], q[1], 3.0)

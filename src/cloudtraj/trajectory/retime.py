@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -508,6 +508,32 @@ def retime(
     """
     q, lim, a = _validate(waypoints, vmax, amax, jmax, alpha, robot)
     m, n = q.shape
+    repeat = np.concatenate([[False], np.all(q[1:] == q[:-1], axis=1)])
+    if np.any(repeat):  # a waypoint repeated in a row is passed once: solve without it
+        keep = ~repeat
+        w_keep = None
+        if w0 is not None:
+            w_all = as_float_array(w0, "w0", shape=(m - 1,))
+            w_keep = w_all[keep[1:]]
+        sub = retime(
+            q[keep], lim[0], lim[1], lim[2], alpha, knots=knots, samples=samples,
+            duration=duration, robot=robot, constraint=constraint, w0=w_keep, tol=tol,
+            max_iter=max_iter,
+        )  # fmt: skip
+        idx = np.cumsum(keep) - 1  # original waypoint -> kept waypoint
+        si = sub.info
+        wt = si.waypoint_times[idx]
+        sub.info = replace(
+            si,
+            intervals=np.diff(wt),
+            waypoint_times=wt,
+            velocities=si.velocities[idx],
+            accelerations=si.accelerations[idx],
+            initial_intervals=np.diff(
+                np.concatenate([[0.0], np.cumsum(si.initial_intervals)])[idx]
+            ),
+        )
+        return sub
     P = _default_knots(m, a) if knots is None else knots
     if not (isinstance(P, int | np.integer) and P >= 1):
         raise InputError("knots must be a positive integer", field="knots", value=knots)
