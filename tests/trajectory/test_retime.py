@@ -190,6 +190,33 @@ def test_alpha_one_at_least_ruckig_chained_with_same_states() -> None:
         assert top > 0.999
 
 
+@pytest.mark.parametrize(("P", "alpha"), [(1, 1.0), (2, 0.5), (3, 0.2)])
+def test_problem_kernel_against_numpy_and_finite_differences(P: int, alpha: float) -> None:
+    from cloudtraj.trajectory.retime import _Hermite
+
+    rng = np.random.default_rng(P)
+    q = rng.uniform(-1.0, 1.0, (4, 6))
+    prob = _Hermite(q, np.stack([VMAX, AMAX, JMAX]), P, 16, alpha)
+    z = rng.normal(size=prob.nz) * 0.3
+    f, grad, c, jac, J = prob.evaluate(z)[:5]
+    ref = prob.evaluate_numpy(z)
+    for got, want in zip((f, grad, c, jac, J), ref, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+    # J is the exact jerk integral of the trajectory the layout describes.
+    pp = prob.to_pp(z)
+    assert J == pytest.approx(float(np.sum(pp.jerk_integral())), rel=1e-10)
+    # Gradients against central differences (the max-sample rows are smooth away from
+    # a switch of the sample; none switches for steps this small at a random point).
+    eps = 1e-6
+    for col in rng.choice(prob.nz, 8, replace=False):
+        dz = np.zeros(prob.nz)
+        dz[col] = eps
+        fp, _, cp, _, _ = prob.evaluate_numpy(z + dz)
+        fm, _, cm, _, _ = prob.evaluate_numpy(z - dz)
+        assert grad[col] == pytest.approx((fp - fm) / (2 * eps), rel=1e-5, abs=1e-6 * abs(f))
+        np.testing.assert_allclose(jac[:, col], (cp - cm) / (2 * eps), rtol=1e-4, atol=1e-6)
+
+
 def test_alpha_trades_time_against_jerk() -> None:
     q = _waypoints(7, 5)
     fast = retime(q, VMAX, AMAX, JMAX, 0.9)

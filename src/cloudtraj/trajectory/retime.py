@@ -259,6 +259,8 @@ class _Hermite:
         self.NT = np.ascontiguousarray(self.Nall.transpose(0, 2, 1))[:, None]  # (3, 1, 6, S)
         self.E_nu = (_E[None, :] - np.arange(1.0, 4.0)[:, None])[:, None, :]  # (3, 1, 6)
         self.inv_lim = (1.0 / lim)[:, None, :]  # (3, 1, n)
+        self.lim_inv = np.ascontiguousarray(1.0 / lim)  # (3, n)
+        self.scale_all = np.ascontiguousarray(np.broadcast_to(scale, (K + 1, n, 3)))
         self.nu_idx = np.arange(3)[:, None, None]
         self.S = S
         # Static Jacobian structure: rows (nu, K, s, n), state entries (K, n, l).
@@ -312,11 +314,30 @@ class _Hermite:
 
     # -- values and derivatives
     def evaluate(self, z: FloatArray) -> Any:
+        """(f, grad, c, jac, J, 1 - c, -jac) at z from the compiled kernel, cached by z."""
         key = z.tobytes()
         hit = self.cache.get(key)
         if hit is not None:
             return hit
         self.n_eval += 1
+        from cloudtraj.trajectory._retime_kernels import hermite_eval
+
+        c = np.empty(self.nrow)
+        jac = np.empty((self.nrow, self.nz))
+        grad = np.empty(self.nz)
+        f, J = hermite_eval(
+            np.ascontiguousarray(z, dtype=np.float64), self.k, self.P, self.base,
+            self.varidx, self.scale_all, self.Nall, _G, _E, self.lim_inv, self.alpha,
+            c, jac, grad,
+        )  # fmt: skip
+        out = (float(f), grad, c, jac, float(J), 1.0 - c, -jac)
+        if len(self.cache) >= 4:  # SLSQP asks for f, grad, g, jac at one point in turn
+            self.cache.pop(next(iter(self.cache)))
+        self.cache[key] = out
+        return out
+
+    def evaluate_numpy(self, z: FloatArray) -> Any:
+        """The same as :meth:`evaluate` in numpy (the kernel's reference)."""
         k, n = self.k, self.n
         h = self.piece_h(z)
         st = self.states(z)
@@ -360,11 +381,7 @@ class _Hermite:
         grad += (1.0 - a) * np.bincount(self.state_cols, weights=w, minlength=self.nz)
         grad[:k] += (1.0 - a) * np.bincount(self.interval_of_piece, weights=dJ_dh * h, minlength=k)
         grad[:k] += a * n * T
-        out = (f, grad, c, jac, J)
-        if len(self.cache) > 32:
-            self.cache.clear()
-        self.cache[key] = out
-        return out
+        return (f, grad, c, jac, J)
 
 
 def _mean_speed_start(q: FloatArray, lim: FloatArray, T: FloatArray) -> FloatArray:
@@ -605,8 +622,8 @@ def retime(
     cons: list[dict[str, Any]] = [
         {
             "type": "ineq",
-            "fun": lambda z: 1.0 - prob.evaluate(z)[2],
-            "jac": lambda z: -prob.evaluate(z)[3],
+            "fun": lambda z: prob.evaluate(z)[5],
+            "jac": lambda z: prob.evaluate(z)[6],
         }
     ]
     if D is not None:
