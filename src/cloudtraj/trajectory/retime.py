@@ -24,8 +24,12 @@ How
 * **Warm start**: the better (by the objective) of two feasible guesses: per interval the
   time-optimal rest-to-rest time of the slowest joint with waypoint velocities from the
   neighbouring mean speeds, and the C⁴ quintic B-spline on those intervals (the previous
-  ``retime``), each stretched or shrunk to exact feasibility. The returned trajectory
-  is never worse than its warm start.
+  ``retime``), each stretched or shrunk to exact feasibility. At α = 1 with extra knots
+  the start is instead the optimum with one piece per interval (solved first the same
+  way; exactly representable with more knots). The returned trajectory is never worse
+  than its warm start.
+* The problem's values and gradients come from one compiled kernel
+  (:mod:`cloudtraj.trajectory._retime_kernels`).
 """
 
 from __future__ import annotations
@@ -521,7 +525,7 @@ def retime(
         NaN or inf, bad shapes, fewer than 2 distinct waypoints, non-positive limits,
         α outside [0, 1], waypoints outside the robot's bounds, bad options.
     NoPlanError
-        The torque limits or the constraint fail even 20x slower.
+        The torque limits or the constraint fail even 28x slower.
     """
     q, lim, a = _validate(waypoints, vmax, amax, jmax, alpha, robot)
     m, n = q.shape
