@@ -42,7 +42,6 @@ from typing import Any
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from cloudtraj._validate import positive_float
 from cloudtraj.errors import InputError
@@ -177,35 +176,77 @@ def _sphere_tree(
     return order, np.array(spheres).reshape(-1, 4), np.array(table, dtype=np.int64).reshape(-1, 4)
 
 
+def _grid_frame(
+    pts: NDArray[np.float64], h: float, pad: float
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Origin (3,) m and node counts (3,) of a target's grid: its box grown by ``pad``."""
+    lo = pts.min(axis=0)
+    hi = pts.max(axis=0)
+    origin = lo - pad
+    dims = np.ceil((hi + pad - origin) / h).astype(np.int64) + 1
+    return origin, dims
+
+
+#: bytes per grid node kept by a target: the uint8 grid and the int32 bucket start
+GRID_BYTES_PER_NODE = 5
+_MAX_GRID_ENV = "CLOUDTRAJ_MAX_GRID_BYTES"
+
+
+def max_grid_bytes() -> int:
+    """The bound on the distance grids' memory, bytes: ``CLOUDTRAJ_MAX_GRID_BYTES`` if set,
+    else a quarter of the machine's physical memory (``os.sysconf``; 4 GiB if unknown)."""
+    env = os.environ.get(_MAX_GRID_ENV, "").strip()
+    if env:
+        try:
+            v = int(float(env))
+        except ValueError:
+            raise InputError(
+                f"{_MAX_GRID_ENV} must be a number of bytes", field=_MAX_GRID_ENV, value=env
+            ) from None
+        if v <= 0:
+            raise InputError(f"{_MAX_GRID_ENV} must be > 0 bytes", field=_MAX_GRID_ENV, value=env)
+        return v
+    try:
+        total = int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
+        total = 16 << 30
+    return max(total // 4, 1)
+
+
+def _check_grid_memory(clouds: Sequence[NDArray[np.float64]], h: float, pad: float) -> None:
+    """Refuse, before allocating, grids whose memory would exceed :func:`max_grid_bytes`."""
+    nodes = 0
+    for pts in clouds:
+        _, dims = _grid_frame(pts, h, pad)
+        nodes += int(np.prod(dims.astype(object)))
+    need = nodes * GRID_BYTES_PER_NODE
+    bound = max_grid_bytes()
+    if need > bound:
+        raise InputError(
+            f"the distance grids at resolution {h:g} m would hold {nodes:,} nodes, "
+            f"{need:,} bytes ({need / 2**30:.2f} GiB), over the bound of {bound:,} bytes "
+            f"({bound / 2**30:.2f} GiB, a quarter of the memory by default); coarsen "
+            f"collision.resolution (or collision.spacing) or raise the bound with the "
+            f"environment variable {_MAX_GRID_ENV}",
+            field="collision.resolution",
+            value=h,
+        )
+
+
 class _Target:
     """Distance grid and bucketed points of one point set in its own frame."""
 
     def __init__(self, pts: NDArray[np.float64], h: float, pad: float) -> None:
-        lo = pts.min(axis=0)
-        hi = pts.max(axis=0)
-        self.box = np.stack([lo, hi])
-        origin = lo - pad
-        dims = np.ceil((hi + pad - origin) / h).astype(np.int64) + 1
+        pts = np.ascontiguousarray(pts, dtype=np.float64)
+        self.box = np.stack([pts.min(axis=0), pts.max(axis=0)])
+        origin, dims = _grid_frame(pts, h, pad)
         self.origin = origin
         self.dims = dims
-        tree = cKDTree(pts)
-        axes = [origin[i] + h * np.arange(dims[i]) for i in range(3)]
         n = int(np.prod(dims))
         grid = np.empty(n, dtype=np.uint8)
-        quantum = pad / _LEVELS
-        ny, nz = int(dims[1]), int(dims[2])
-        step = max(1, 400_000 // (ny * nz))
-        gy, gz = np.meshgrid(axes[1], axes[2], indexing="ij")
-        for i0 in range(0, int(dims[0]), step):
-            xs = axes[0][i0 : i0 + step]
-            nodes = np.empty((len(xs), ny * nz, 3))
-            nodes[:, :, 0] = xs[:, None]
-            nodes[:, :, 1] = gy.ravel()[None]
-            nodes[:, :, 2] = gz.ravel()[None]
-            d, _ = tree.query(nodes.reshape(-1, 3), distance_upper_bound=pad)
-            steps = np.minimum(np.floor(d / quantum), _LEVELS)  # inf -> _LEVELS
-            grid[i0 * ny * nz : (i0 + len(xs)) * ny * nz] = steps.astype(np.uint8)
+        _distance_grid(pts, origin, dims, h, pad, _LEVELS, grid)
         self.grid = grid
+        ny, nz = int(dims[1]), int(dims[2])
         cell = np.floor((pts - origin) / h + 0.5).astype(np.int64)
         flat = (cell[:, 0] * ny + cell[:, 1]) * nz + cell[:, 2]
         srt = np.argsort(flat, kind="stable")
@@ -316,6 +357,7 @@ class CollisionModel:
         #: (P,) int: the relative motion of each checked pair (see :meth:`pair_steps`)
         self.pair_motion = np.ascontiguousarray(which.ravel().astype(np.int64))
 
+        _check_grid_memory(tgt_clouds, h, pad)
         targets = [_Target(p, h, pad) for p in tgt_clouds]
         nt = len(targets)
         self._t_origin = np.array([t.origin for t in targets]).reshape(nt, 3)
@@ -362,6 +404,30 @@ class CollisionModel:
     def n_obstacles(self) -> int:
         """Number of static obstacles."""
         return len(self.obstacle_names)
+
+    @property
+    def memory(self) -> dict[str, int]:
+        """Bytes held by the model, by part: ``grids`` (the uint8 distance grids),
+        ``buckets`` (the per-node bucket starts and the bucketed target points), ``trees``
+        (the source bodies' points and sphere trees) and ``other`` (hulls, boxes, pairs)."""
+        parts = {
+            "grids": ("_grid",),
+            "buckets": ("_start", "_tpts"),
+            "trees": ("_spts", "_nd_sph", "_nd_tab"),
+        }
+        out = {k: sum(int(getattr(self, a).nbytes) for a in v) for k, v in parts.items()}
+        named = {a for v in parts.values() for a in v}
+        out["other"] = sum(
+            int(v.nbytes)
+            for k, v in vars(self).items()
+            if isinstance(v, np.ndarray) and k not in named
+        )
+        return out
+
+    @property
+    def memory_bytes(self) -> int:
+        """Total bytes of the model's arrays (see :attr:`memory`)."""
+        return sum(self.memory.values())
 
     @property
     def checked_pairs(self) -> list[tuple[str, str]]:
@@ -1165,3 +1231,140 @@ def _kernel(
             cp = best_box_p
         out_pair[i, 0] = pairs[cp, 3]
         out_pair[i, 1] = pairs[cp, 4]
+
+
+@numba.njit(cache=True, nogil=True)
+def _distance_grid(pts, origin, dims, h, pad, levels, grid):  # pragma: no cover - compiled
+    """Fill ``grid`` (nx * ny * nz,) uint8 with ``min(floor(d / (pad / levels)), levels)``,
+    d the exact distance from each node ``origin + h * (i, j, k)`` to the nearest of ``pts``
+    (n, 3), computed as ``sqrt((dx^2 + dy^2) + dz^2)`` like a KD-tree query, and ``levels``
+    where d >= pad.
+
+    Exact and separable along z: per slab of nodes at one y, every point within ``pad``
+    in y gives, for each x line within ``pad``, a parabola ``(z - pz)^2 + dx^2 + dy^2``
+    (points in z order; at equal pz only the lowest is kept); the lower envelope of a line's
+    parabolas (Felzenszwalb and Huttenlocher's) is the squared distance at its nodes.
+    Work ~ points * (2 pad / h)^2 instead of a nearest-point search per node; each node
+    also tries its envelope neighbours, so a tie decided by rounding cannot change it.
+    """
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    n = pts.shape[0]
+    order = np.argsort(pts[:, 2], kind="mergesort")
+    px = pts[order, 0].copy()
+    py = pts[order, 1].copy()
+    pz = pts[order, 2].copy()
+    pad2 = pad * pad
+    quantum = pad / levels
+    cnt = np.zeros(nx + 2, np.int64)
+    rng_lo = np.empty(n, np.int64)
+    rng_hi = np.empty(n, np.int64)
+    s_pos = np.empty(1)
+    s_b = np.empty(1)
+    gz = np.empty(nz)
+    for k in range(nz):
+        gz[k] = origin[2] + h * k
+    env_v = np.empty(1, np.int64)
+    env_z = np.empty(2)
+    sel = np.empty(n, np.int64)
+    for iy in range(ny):
+        gy = origin[1] + h * iy
+        m = 0
+        for j in range(n):
+            dy = gy - py[j]
+            if dy * dy < pad2:
+                sel[m] = j
+                m += 1
+        row0 = iy * nz
+        if m == 0:
+            for ix in range(nx):
+                base = ix * ny * nz + row0
+                for k in range(nz):
+                    grid[base + k] = levels
+            continue
+        # seeds per line ix: a difference array over each point's range of lines
+        cnt[:] = 0
+        for jj in range(m):
+            j = sel[jj]
+            dy = gy - py[j]
+            rx = math.sqrt(max(pad2 - dy * dy, 0.0))
+            lo = max(int(math.floor((px[j] - rx - origin[0]) / h)), 0)
+            hi = min(int(math.ceil((px[j] + rx - origin[0]) / h)), nx - 1)
+            rng_lo[jj] = lo
+            rng_hi[jj] = hi
+            if lo <= hi:
+                cnt[lo + 1] += 1
+                cnt[hi + 2] -= 1
+        for ix in range(nx):
+            cnt[ix + 1] += cnt[ix]
+        for ix in range(nx):
+            cnt[ix + 1] += cnt[ix]
+        tot = cnt[nx]
+        if len(s_pos) < tot:
+            s_pos = np.empty(tot)
+            s_b = np.empty(tot)
+        wp = cnt[:nx].copy()
+        for jj in range(m):
+            j = sel[jj]
+            dy = gy - py[j]
+            dy2 = dy * dy
+            zj = pz[j]
+            xj = px[j]
+            for ix in range(rng_lo[jj], rng_hi[jj] + 1):
+                dx = (origin[0] + h * ix) - xj
+                b = dx * dx + dy2
+                if b < pad2:
+                    w = wp[ix]
+                    if w > cnt[ix] and s_pos[w - 1] == zj:
+                        if b < s_b[w - 1]:
+                            s_b[w - 1] = b
+                    else:
+                        s_pos[w] = zj
+                        s_b[w] = b
+                        wp[ix] = w + 1
+        if len(env_v) < tot + 1:
+            env_v = np.empty(tot + 1, np.int64)
+            env_z = np.empty(tot + 2)
+        for ix in range(nx):
+            base = ix * ny * nz + row0
+            a = cnt[ix]
+            e = wp[ix]
+            if e == a:
+                for k in range(nz):
+                    grid[base + k] = levels
+                continue
+            # lower envelope of parabolas (z - s)^2 + b over the seeds a..e (s increasing)
+            kk = 0
+            env_v[0] = a
+            env_z[0] = -np.inf
+            env_z[1] = np.inf
+            for q in range(a + 1, e):
+                fq = s_b[q] + s_pos[q] * s_pos[q]
+                v = env_v[kk]
+                s = (fq - (s_b[v] + s_pos[v] * s_pos[v])) / (2.0 * (s_pos[q] - s_pos[v]))
+                while s <= env_z[kk]:
+                    kk -= 1
+                    v = env_v[kk]
+                    s = (fq - (s_b[v] + s_pos[v] * s_pos[v])) / (2.0 * (s_pos[q] - s_pos[v]))
+                kk += 1
+                env_v[kk] = q
+                env_z[kk] = s
+                env_z[kk + 1] = np.inf
+            top = kk
+            kk = 0
+            for k in range(nz):
+                z = gz[k]
+                while env_z[kk + 1] < z:
+                    kk += 1
+                # the envelope's neighbours too: guards against ties decided by rounding
+                best = np.inf
+                for c in range(max(kk - 1, 0), min(kk + 1, top) + 1):
+                    v = env_v[c]
+                    dz = z - s_pos[v]
+                    d2 = s_b[v] + dz * dz
+                    if d2 < best:
+                        best = d2
+                if best < pad2:
+                    st = math.floor(math.sqrt(best) / quantum)
+                    grid[base + k] = min(st, levels)
+                else:
+                    grid[base + k] = levels
