@@ -16,6 +16,16 @@ def _shared() -> Path:
 
 
 SHARED = _shared()
+
+
+@pytest.fixture(autouse=True)
+def _collision_cache_in_tmp(
+    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Tests never write the user's collision-model cache: it lives in a session folder."""
+    monkeypatch.setenv("CLOUDTRAJ_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "model-cache"))
+
+
 ROS_URDF = SHARED / "data/ros-industrial/abb_irb6640_support/urdf/irb6640_185_280.urdf"
 
 

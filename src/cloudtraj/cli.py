@@ -20,6 +20,12 @@ app = typer.Typer(
 )
 
 CellArg = Annotated[str, typer.Argument(help="A cell YAML file, or 'demo' for the built-in cell.")]
+NoCache = Annotated[
+    bool,
+    typer.Option(
+        "--no-cache", help="Build the collision model instead of loading it from the cache."
+    ),
+]
 
 
 def _console() -> Any:
@@ -51,8 +57,13 @@ def _run(fn: Any) -> Any:
         _fail(2, f"{exc.filename}: {exc.strerror}")
 
 
-def _cell(path: str) -> Any:
+def _cell(path: str, no_cache: bool = False) -> Any:
+    import os
+
     from cloudtraj.workcell.cell import Workcell
+
+    if no_cache:
+        os.environ["CLOUDTRAJ_NO_CACHE"] = "1"  # inherited by the search's processes too
 
     return Workcell.demo() if path == "demo" else Workcell.from_yaml(path)
 
@@ -75,6 +86,7 @@ def demo(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("demo_out"),
     quick: Annotated[bool, typer.Option(help="Small search (under 2 minutes on 2 cores).")] = False,
     seed: Annotated[int, typer.Option(help="Seed of every search.")] = 1,
+    no_cache: NoCache = False,
 ) -> None:
     """The chapter's case study on the built-in cell (M1 -> M2): every profile at alpha 0.25,
     0.5 and 0.75, Tables 6.2/6.3, the comparisons, figures, report and 3-D viewer.
@@ -86,7 +98,7 @@ def demo(
     def body() -> None:
         from cloudtraj.report.casestudy import run_case_study
 
-        cell = _cell("demo")
+        cell = _cell("demo", no_cache)
         console.print(f"[bold]{cell.name}[/]\n{cell.robot.describe()}")
         with console.status("planning") as status:
             study = run_case_study(
@@ -156,6 +168,7 @@ def plan_cmd(
         int | None,
         typer.Option(help="Processes sharing the search (default: the allowed cores)."),
     ] = None,
+    no_cache: NoCache = False,
 ) -> None:
     """Plan one transfer; write plan.json, trajectory.csv, figures and viewer.html.
 
@@ -166,7 +179,7 @@ def plan_cmd(
     def body() -> None:
         from cloudtraj.planning.api import PlanOptions, plan
 
-        c = _cell(cell)
+        c = _cell(cell, no_cache)
         opts = PlanOptions(
             pop_size=pop_size, generations=generations, dt=dt, orientation=orientation, lead=lead
         )
@@ -222,6 +235,7 @@ def check(
     traj: Annotated[
         Path, typer.Argument(help="CSV with columns t, q1..q6 (rad), optionally more.")
     ],
+    no_cache: NoCache = False,
 ) -> None:
     """Check a joint trajectory against the limits and collisions (1 ms resampling).
 
@@ -236,7 +250,7 @@ def check(
         from cloudtraj.planning.verify import verify
         from cloudtraj.report.export import read_joint_csv
 
-        c = _cell(cell)
+        c = _cell(cell, no_cache)
         t, q = read_joint_csv(traj)
         n = c.robot.n_joints
         if q.shape[1] < n:
@@ -314,6 +328,7 @@ def export(
 def cell_cmd(
     cell: CellArg,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cell_out"),
+    no_cache: NoCache = False,
 ) -> None:
     """Draw a cell (top and isometric maps, viewer) and check its stations before planning.
 
@@ -328,8 +343,16 @@ def cell_cmd(
         from cloudtraj.report.casestudy import scene_clouds
         from cloudtraj.report.viewer import write_viewer
 
-        c = _cell(cell)
+        c = _cell(cell, no_cache)
         console.print(repr(c))
+        cm = c.collision_model
+        mem = cm.memory
+        console.print(
+            f"collision model: resolution {cm.resolution:g} m, memory "
+            f"{sum(mem.values()) / 2**20:.1f} MiB ("
+            + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in mem.items())
+            + " MiB)"
+        )
         q0 = c.station_q(next(iter(c.stations)))
         clouds = scene_clouds(c, q0)
         st = np.array([s.tcp[:3, 3] for s in c.stations.values()])

@@ -349,7 +349,7 @@ class Workcell:
         the robot's base. Pairs: every body vs every machine; every body but link 1 vs the
         base; the tool vs the robot's links 1..n-2 (not the wrist and flange it sits on).
         """
-        from cloudtraj.geometry.collision import CollisionModel
+        from cloudtraj.geometry.cache import cached_collision_model
 
         n = self.robot.n_joints
         clouds = self.link_clouds
@@ -375,7 +375,7 @@ class Workcell:
             for b in range(tool_idx):
                 if frames[b] <= n - 2:
                     self_pairs.append((tool_idx, b))
-        return CollisionModel(
+        return cached_collision_model(  # CollisionModel(...), from the on-disk cache if stored
             obstacles,
             bodies,
             self_pairs=self_pairs,
