@@ -246,15 +246,51 @@ class _Target:
         grid = np.empty(n, dtype=np.uint8)
         _distance_grid(pts, origin, dims, h, pad, _LEVELS, grid)
         self.grid = grid
-        ny, nz = int(dims[1]), int(dims[2])
-        cell = np.floor((pts - origin) / h + 0.5).astype(np.int64)
-        flat = (cell[:, 0] * ny + cell[:, 1]) * nz + cell[:, 2]
+        flat = _bucket_of(pts, origin, dims, h)
         srt = np.argsort(flat, kind="stable")
         self.points = np.ascontiguousarray(pts[srt])
-        counts = np.bincount(flat, minlength=n)
-        start = np.zeros(n + 1, dtype=np.int32)
-        np.cumsum(counts, out=start[1:])
-        self.start = start
+        self.start = np.empty(n + 1, dtype=np.int32)
+        _fill_starts(flat[srt], self.start)
+
+
+def _bucket_of(
+    pts: NDArray[np.float64], origin: NDArray[np.float64], dims: NDArray[np.int64], h: float
+) -> NDArray[np.int64]:
+    """Flat index (n,) of the grid node nearest each point (its bucket)."""
+    cell = np.floor((pts - origin) / h + 0.5).astype(np.int64)
+    return (cell[:, 0] * int(dims[1]) + cell[:, 1]) * int(dims[2]) + cell[:, 2]
+
+
+def bucket_starts(model: CollisionModel) -> NDArray[np.int32]:
+    """The bucket starts of every target, as built (the ``_start`` array), recomputed from
+    the bucketed points; for the model cache, which stores the points but not the starts
+    (4 bytes a node). InputError if the points are not in bucket order."""
+    out = np.empty(int(model._t_soff[-1]), dtype=np.int32)
+    for t in range(len(model._t_dims)):
+        pts = model._tpts[model._t_poff[t] : model._t_poff[t + 1]]
+        flat = _bucket_of(pts, model._t_origin[t], model._t_dims[t], model.resolution)
+        n = int(np.prod(model._t_dims[t]))
+        s0, s1 = int(model._t_soff[t]), int(model._t_soff[t + 1])
+        if (
+            s1 - s0 != n + 1
+            or np.any(np.diff(flat) < 0)
+            or (len(flat) and not 0 <= flat[0] <= flat[-1] < n)
+        ):
+            raise InputError("the bucketed points do not match their grid", field=f"target {t}")
+        _fill_starts(flat, out[s0:s1])
+    return out
+
+
+@numba.njit(cache=True)
+def _fill_starts(flat: NDArray[np.int64], out: NDArray[np.int32]) -> None:  # pragma: no cover
+    """``out[c]`` = the number of entries of the sorted ``flat`` below c, c = 0..len(out)-1
+    (the bucket starts: bucket c holds points out[c]..out[c + 1])."""
+    j = 0
+    m = len(flat)
+    for c in range(len(out)):
+        while j < m and flat[j] < c:
+            j += 1
+        out[c] = j
 
 
 class CollisionModel:
