@@ -147,7 +147,7 @@ def _meta(key: str, value):  # noqa: ANN001, ANN202
         (lambda p: _rewrite(p, _meta("key", "0" * 64)), "key differs"),
         (lambda p: _rewrite(p, _meta("magic", "something else")), "not a cloudtraj"),
         (lambda p: _rewrite(p, lambda d: d.pop("a__tpts")), "missing"),
-        (lambda p: _rewrite(p, lambda d: d.update(a__start=np.zeros(3, np.int32))), "extra"),
+        (lambda p: _rewrite(p, lambda d: d.update(a__extra=np.zeros(3, np.int32))), "extra"),
         (lambda p: _rewrite(p, lambda d: d.update(a__grid=d["a__grid"].astype(np.int16))), "dtype"),
         (
             lambda p: _rewrite(p, lambda d: d.update(a__grid=np.array([None], dtype=object))),

@@ -10,10 +10,8 @@ cache's format version and the source of the collision module), and loads the mo
 * Files are written with :func:`numpy.savez` (no pickle) to a temporary file in the same
   folder and moved into place with :func:`os.replace`, so a reader never sees half a file.
 * Files are read with ``allow_pickle=False`` and trusted only if the format version, the
-  key and a CRC-32 of every array match (the bucket starts, 4 bytes a grid node, are not
-  stored but recomputed from the bucketed points and checked against their CRC-32);
-  anything else (a truncated, corrupt or foreign file) is ignored with a
-  :class:`CacheWarning` and the model is rebuilt and stored anew.
+  key and a CRC-32 of every array match; anything else (a truncated, corrupt or foreign
+  file) is ignored with a :class:`CacheWarning` and the model is rebuilt and stored anew.
 * The folder: ``CLOUDTRAJ_CACHE_DIR`` if set, else platformdirs' user cache folder for
   ``cloudtraj`` if platformdirs is installed, else ``$XDG_CACHE_HOME/cloudtraj`` or
   ``~/.cache/cloudtraj``.
@@ -36,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from cloudtraj.geometry.collision import CollisionModel, bucket_starts
+from cloudtraj.geometry.collision import CollisionModel
 from cloudtraj.geometry.pointcloud import PointCloud
 
 __all__ = ["CacheWarning", "cache_dir", "cache_enabled", "cached_collision_model"]
@@ -48,9 +46,6 @@ FORMAT_VERSION = 1
 _MAGIC = "cloudtraj-collision-model"
 _ENV_DIR = "CLOUDTRAJ_CACHE_DIR"
 _ENV_OFF = "CLOUDTRAJ_NO_CACHE"
-#: arrays not stored but recomputed on load (and checked against the stored CRC-32):
-#: the bucket starts, 4 bytes a grid node, most of a fine model
-_DERIVED = {"_start": bucket_starts}
 
 
 class CacheWarning(UserWarning):
@@ -160,7 +155,7 @@ def save_model(model: CollisionModel, path: Path, key: str) -> bool:
             for k, a in arrays.items()
         },
     }
-    payload = {f"a_{k}": np.ascontiguousarray(a) for k, a in arrays.items() if k not in _DERIVED}
+    payload = {f"a_{k}": np.ascontiguousarray(a) for k, a in arrays.items()}
     payload["meta"] = np.array(json.dumps(meta))
     tmp = None
     try:
@@ -196,13 +191,11 @@ def load_model(path: Path, key: str) -> CollisionModel:
         if meta.get("key") != key:
             raise ValueError("stored for other inputs (key differs)")
         specs = meta["arrays"]
-        want = {f"a_{k}" for k in specs if k not in _DERIVED} | {"meta"}
+        want = {f"a_{k}" for k in specs} | {"meta"}
         if set(z.files) != want:
             raise ValueError("arrays missing or extra")
         arrays: dict[str, np.ndarray] = {}
         for k, spec in specs.items():
-            if k in _DERIVED:
-                continue
             a = z[f"a_{k}"]
             if a.dtype.str != spec["dtype"] or list(a.shape) != spec["shape"]:
                 raise ValueError(f"array {k} has the wrong dtype or shape")
@@ -214,17 +207,6 @@ def load_model(path: Path, key: str) -> CollisionModel:
         setattr(model, k, tuple(v["tuple"]) if "tuple" in v else v["value"])
     for k, a in arrays.items():
         setattr(model, k, a)
-    for k, fn in _DERIVED.items():
-        if k in specs:
-            a = fn(model)
-            spec = specs[k]
-            if (
-                a.dtype.str != spec["dtype"]
-                or list(a.shape) != spec["shape"]
-                or _crc(a) != spec["crc32"]
-            ):
-                raise ValueError(f"array {k} recomputed differs from the stored CRC-32")
-            setattr(model, k, a)
     if set(vars(model)) != set(specs) | set(meta["plain"]):
         raise ValueError("attributes missing")
     return model

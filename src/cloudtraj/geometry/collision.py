@@ -187,8 +187,8 @@ def _grid_frame(
     return origin, dims
 
 
-#: bytes per grid node kept by a target: the uint8 grid and the int32 bucket start
-GRID_BYTES_PER_NODE = 5
+#: bytes per grid node kept by a target (the uint8 grid; the buckets cost 4 bytes a column)
+GRID_BYTES_PER_NODE = 1
 _MAX_GRID_ENV = "CLOUDTRAJ_MAX_GRID_BYTES"
 
 
@@ -215,11 +215,12 @@ def max_grid_bytes() -> int:
 
 def _check_grid_memory(clouds: Sequence[NDArray[np.float64]], h: float, pad: float) -> None:
     """Refuse, before allocating, grids whose memory would exceed :func:`max_grid_bytes`."""
-    nodes = 0
+    nodes = columns = 0
     for pts in clouds:
         _, dims = _grid_frame(pts, h, pad)
         nodes += int(np.prod(dims.astype(object)))
-    need = nodes * GRID_BYTES_PER_NODE
+        columns += int(dims[0]) * int(dims[1])
+    need = nodes * GRID_BYTES_PER_NODE + 4 * columns
     bound = max_grid_bytes()
     if need > bound:
         raise InputError(
@@ -246,11 +247,20 @@ class _Target:
         grid = np.empty(n, dtype=np.uint8)
         _distance_grid(pts, origin, dims, h, pad, _LEVELS, grid)
         self.grid = grid
+        # points bucketed by their nearest node, in node order; ``start`` (nx * ny + 1,)
+        # int32: column (ix, iy) holds points start[c]..start[c + 1], c = ix * ny + iy, in
+        # z order of their node (4 bytes a column instead of a node: the kernel finds a
+        # z range within a column by the points' own z)
         flat = _bucket_of(pts, origin, dims, h)
         srt = np.argsort(flat, kind="stable")
-        self.points = np.ascontiguousarray(pts[srt])
-        self.start = np.empty(n + 1, dtype=np.int32)
-        _fill_starts(flat[srt], self.start)
+        # (n, 4): x, y, z and the z index of the point's node (as a float)
+        self.points = np.ascontiguousarray(
+            np.c_[pts[srt], (flat[srt] % int(dims[2])).astype(np.float64)]
+        )
+        ncol = int(dims[0] * dims[1])
+        start = np.zeros(ncol + 1, dtype=np.int32)
+        np.cumsum(np.bincount(flat // int(dims[2]), minlength=ncol), out=start[1:])
+        self.start = start
 
 
 def _bucket_of(
@@ -259,38 +269,6 @@ def _bucket_of(
     """Flat index (n,) of the grid node nearest each point (its bucket)."""
     cell = np.floor((pts - origin) / h + 0.5).astype(np.int64)
     return (cell[:, 0] * int(dims[1]) + cell[:, 1]) * int(dims[2]) + cell[:, 2]
-
-
-def bucket_starts(model: CollisionModel) -> NDArray[np.int32]:
-    """The bucket starts of every target, as built (the ``_start`` array), recomputed from
-    the bucketed points; for the model cache, which stores the points but not the starts
-    (4 bytes a node). InputError if the points are not in bucket order."""
-    out = np.empty(int(model._t_soff[-1]), dtype=np.int32)
-    for t in range(len(model._t_dims)):
-        pts = model._tpts[model._t_poff[t] : model._t_poff[t + 1]]
-        flat = _bucket_of(pts, model._t_origin[t], model._t_dims[t], model.resolution)
-        n = int(np.prod(model._t_dims[t]))
-        s0, s1 = int(model._t_soff[t]), int(model._t_soff[t + 1])
-        if (
-            s1 - s0 != n + 1
-            or np.any(np.diff(flat) < 0)
-            or (len(flat) and not 0 <= flat[0] <= flat[-1] < n)
-        ):
-            raise InputError("the bucketed points do not match their grid", field=f"target {t}")
-        _fill_starts(flat, out[s0:s1])
-    return out
-
-
-@numba.njit(cache=True)
-def _fill_starts(flat: NDArray[np.int64], out: NDArray[np.int32]) -> None:  # pragma: no cover
-    """``out[c]`` = the number of entries of the sorted ``flat`` below c, c = 0..len(out)-1
-    (the bucket starts: bucket c holds points out[c]..out[c + 1])."""
-    j = 0
-    m = len(flat)
-    for c in range(len(out)):
-        while j < m and flat[j] < c:
-            j += 1
-        out[c] = j
 
 
 class CollisionModel:
@@ -405,7 +383,7 @@ class CollisionModel:
         self._t_soff = np.cumsum([0] + [len(t.start) for t in targets]).astype(np.int64)
         self._start = np.concatenate([t.start for t in targets]) if nt else np.zeros(0, np.int32)
         self._t_poff = np.cumsum([0] + [len(t.points) for t in targets]).astype(np.int64)
-        self._tpts = np.concatenate([t.points for t in targets]) if nt else np.zeros((0, 3))
+        self._tpts = np.concatenate([t.points for t in targets]) if nt else np.zeros((0, 4))
 
         # --- sources: a sphere tree over the points of every source body
         src_bodies = sorted({int(p[0]) for p in pairs})
@@ -1045,15 +1023,31 @@ def _nearest_within(
             return np.inf
     best2 = radius * radius
     found = False
-    ny, nz = dims[t, 1], dims[t, 2]
+    ny = dims[t, 1]
     s0 = soff[t]
     p0 = poff[t]
+    zlo = float(lo[2])
+    zhi = float(hi[2])
     for ix in range(lo[0], hi[0] + 1):
         for iy in range(lo[1], hi[1] + 1):
-            base = (ix * ny + iy) * nz
-            a = start[s0 + base + lo[2]]
-            b = start[s0 + base + hi[2] + 1]
-            for j in range(p0 + a, p0 + b):
+            # the column's points, in bucket (z cell) order: those of cells lo..hi in z
+            a = p0 + start[s0 + ix * ny + iy]
+            b = p0 + start[s0 + ix * ny + iy + 1]
+            while a < b and tpts[a, 3] < zlo:
+                if b - a > 8:  # long column (a wall along z): bisect to the first cell
+                    u, w = a, b
+                    while u < w:
+                        mid = (u + w) // 2
+                        if tpts[mid, 3] < zlo:
+                            u = mid + 1
+                        else:
+                            w = mid
+                    a = u
+                    break
+                a += 1
+            for j in range(a, b):
+                if tpts[j, 3] > zhi:
+                    break
                 dx = tpts[j, 0] - qx
                 dy = tpts[j, 1] - qy
                 dz = tpts[j, 2] - qz
