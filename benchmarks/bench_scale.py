@@ -4,14 +4,18 @@ For each spacing (the distance-grid resolution follows it), the demo cell with o
 ``collision.spacing`` changed:
 
 * machine points: the machines' clouds;
-* build: ``Workcell.from_yaml`` plus the first ``check`` (the four stations), the cache
-  off; ours, and the build before issue 19 (one KD-tree query per grid node, kept here as
-  :func:`kdtree_target_init` and patched in), which is run down to ``--old-down-to``
+* build: ``Workcell.from_yaml`` plus the first ``check`` (the four stations), with an
+  empty cache (so ours includes storing the model); ours, and the build before issue 19
+  (one KD-tree query per grid node, kept here as :func:`kdtree_target_init` and patched
+  in), which is run down to ``--old-down-to``
   (slower spacings print the figure measured in the issue, marked ``*``);
 * cached load: the same with the model in the on-disk cache (a temporary folder), and the
   model load alone;
 * precise checks/s: ``collision_model.check(poses, precise=True)`` on sampled trajectories
   between the stations (poses precomputed), best of 3;
+
+Times are CPU seconds of this process (everything runs on one thread), so that they mean
+one core even on a shared machine; the load average is printed at the end.
 * the model's memory (grids, buckets, trees).
 
 Then ``cloudtraj check demo <a quintic>`` in a subprocess with a warm cache (wall time).
@@ -29,7 +33,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import best_of, one_core  # noqa: E402
+from _common import one_core  # noqa: E402
 
 one_core()
 
@@ -88,6 +92,20 @@ def kdtree_target_init(self, pts, h, pad):  # type: ignore[no-untyped-def]
     start = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(counts, out=start[1:])
     self.start = start
+    # ... then the buckets in today's layout, which the check kernel reads
+    self.points, self.start = col._buckets(pts, origin, dims, h)
+
+
+def cpu_best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
+    """Least CPU time (s) of ``repeat`` calls after a warm-up: the kernel runs on one
+    thread, so this is its one-core time even on a shared machine."""
+    fn()
+    best = float("inf")
+    for _ in range(repeat):
+        c0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - c0)
+    return best
 
 
 def cell_file(folder: Path, spacing: float) -> Path:
@@ -100,15 +118,15 @@ def cell_file(folder: Path, spacing: float) -> Path:
 
 
 def build(path: Path) -> tuple[float, Workcell, float]:
-    """(from_yaml + model + first check, the cell, the model alone) in s."""
-    t0 = time.perf_counter()
+    """(from_yaml + model + first check, the cell, the model alone), CPU s (one thread)."""
+    t0 = time.process_time()
     cell = Workcell.from_yaml(path, validate=False)
-    t1 = time.perf_counter()
+    t1 = time.process_time()
     model = cell.collision_model
-    t2 = time.perf_counter()
+    t2 = time.process_time()
     q = np.stack([cell.station_q(n) for n in cell.stations])
     cell.check(q)
-    t3 = time.perf_counter()
+    t3 = time.process_time()
     assert model is cell.collision_model
     return t3 - t0, cell, t2 - t1
 
@@ -128,10 +146,8 @@ def main() -> None:
     rows = []
     for sp in spacings:
         path = cell_file(tmp, sp)
-        os.environ["CLOUDTRAJ_NO_CACHE"] = "1"
-        t_ours, cell, t_model = build(path)
         os.environ["CLOUDTRAJ_NO_CACHE"] = "0"
-        build(path)  # store
+        t_ours, cell, t_model = build(path)  # an empty cache: build and store
         t_cached, cell2, t_load = build(path)
         model = cell2.collision_model
         pts = sum(len(m.cloud) for m in cell.machines)
@@ -139,7 +155,7 @@ def main() -> None:
         P = cell.body_poses(Q)
         r = model.check(P)
         assert np.array_equal(r.clearance_m, cell.collision_model.check(P).clearance_m)
-        rate = len(Q) / best_of(lambda m=model: m.check(P, validate=False), 3)  # noqa: B023
+        rate = len(Q) / cpu_best_of(lambda m=model: m.check(P, validate=False), 3)  # noqa: B023
         mem = model.memory
         grid_ours = cell.collision_model._grid
         del cell, cell2, model

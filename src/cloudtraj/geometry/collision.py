@@ -247,20 +247,25 @@ class _Target:
         grid = np.empty(n, dtype=np.uint8)
         _distance_grid(pts, origin, dims, h, pad, _LEVELS, grid)
         self.grid = grid
-        # points bucketed by their nearest node, in node order; ``start`` (nx * ny + 1,)
-        # int32: column (ix, iy) holds points start[c]..start[c + 1], c = ix * ny + iy, in
-        # z order of their node (4 bytes a column instead of a node: the kernel finds a
-        # z range within a column by the points' own z)
-        flat = _bucket_of(pts, origin, dims, h)
-        srt = np.argsort(flat, kind="stable")
-        # (n, 4): x, y, z and the z index of the point's node (as a float)
-        self.points = np.ascontiguousarray(
-            np.c_[pts[srt], (flat[srt] % int(dims[2])).astype(np.float64)]
-        )
-        ncol = int(dims[0] * dims[1])
-        start = np.zeros(ncol + 1, dtype=np.int32)
-        np.cumsum(np.bincount(flat // int(dims[2]), minlength=ncol), out=start[1:])
-        self.start = start
+        self.points, self.start = _buckets(pts, origin, dims, h)
+
+
+def _buckets(
+    pts: NDArray[np.float64], origin: NDArray[np.float64], dims: NDArray[np.int64], h: float
+) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
+    """The points bucketed by their nearest node, in node order, (n, 4): x, y, z and the z
+    index of the node (as a float); and ``start`` (nx * ny + 1,) int32: column (ix, iy)
+    holds points start[c]..start[c + 1], c = ix * ny + iy, in z order of their node (4
+    bytes a column rather than a node: the kernel finds a z range within a column by the
+    points' z index)."""
+    flat = _bucket_of(pts, origin, dims, h)
+    srt = np.argsort(flat, kind="stable")
+    nz = int(dims[2])
+    points = np.ascontiguousarray(np.c_[pts[srt], (flat[srt] % nz).astype(np.float64)])
+    ncol = int(dims[0] * dims[1])
+    start = np.zeros(ncol + 1, dtype=np.int32)
+    np.cumsum(np.bincount(flat // nz, minlength=ncol), out=start[1:])
+    return points, start
 
 
 def _bucket_of(
@@ -291,12 +296,17 @@ class CollisionModel:
         ``sqrt(3) * resolution`` and the exact band ``margin + tolerance``.
     max_distance : float, m
         Clearance is computed up to this distance and capped there; sets the grid
-        padding (memory ~ (box + 2 * max_distance)^3 / resolution^3 floats per target).
+        padding (memory ~ (box + 2 * max_distance)^3 / resolution^3 bytes per target).
 
     Notes
     -----
-    Building costs roughly one KD-tree query per grid node (about a second per
-    million nodes); the model is then reused for any number of queries.
+    The distance grids are built exactly (the values a KD-tree query per node gives) by a
+    separable lower-envelope pass whose work grows with the points times
+    ``(2 * pad / resolution)^2``: about 1 s at 2 cm and 8 s at 1 cm on one core for the
+    demo cell. Grids of more than :func:`max_grid_bytes` (1 byte a node) are refused before
+    anything is allocated. :attr:`memory` gives the bytes held; the model is then reused
+    for any number of queries, and :func:`cloudtraj.geometry.cache.cached_collision_model`
+    stores it on disk.
     """
 
     def __init__(
