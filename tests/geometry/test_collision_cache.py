@@ -218,3 +218,16 @@ def test_workcell_and_cli_use_the_cache(cdir: Path, tmp_path: Path) -> None:
     assert "collision model: resolution" in res.output and "MiB" in res.output
     assert files(cdir) == [f] and f.stat().st_mtime_ns == mtime
     assert zipfile.is_zipfile(f)
+
+
+def test_cli_refuses_a_grid_over_the_memory_bound(
+    cdir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cloudtraj.cli import app
+
+    monkeypatch.setenv("CLOUDTRAJ_MAX_GRID_BYTES", "100000")
+    res = CliRunner().invoke(app, ["cell", "demo", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    assert "nodes" in res.output and "100,000 bytes" in res.output
+    assert "CLOUDTRAJ_MAX_GRID_BYTES" in res.output and "Traceback" not in res.output
+    assert files(cdir) == [] and not (tmp_path / "o").exists()

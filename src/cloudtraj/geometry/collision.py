@@ -223,12 +223,17 @@ def _check_grid_memory(clouds: Sequence[NDArray[np.float64]], h: float, pad: flo
     need = nodes * GRID_BYTES_PER_NODE + 4 * columns
     bound = max_grid_bytes()
     if need > bound:
+        whence = (
+            f"set by {_MAX_GRID_ENV}"
+            if os.environ.get(_MAX_GRID_ENV, "").strip()
+            else "a quarter of the machine's memory"
+        )
         raise InputError(
             f"the distance grids at resolution {h:g} m would hold {nodes:,} nodes, "
             f"{need:,} bytes ({need / 2**30:.2f} GiB), over the bound of {bound:,} bytes "
-            f"({bound / 2**30:.2f} GiB, a quarter of the memory by default); coarsen "
-            f"collision.resolution (or collision.spacing) or raise the bound with the "
-            f"environment variable {_MAX_GRID_ENV}",
+            f"({bound / 2**30:.2f} GiB, {whence}); coarsen collision.resolution (or "
+            f"collision.spacing), or raise the bound with the environment variable "
+            f"{_MAX_GRID_ENV} (bytes)",
             field="collision.resolution",
             value=h,
         )
