@@ -12,7 +12,8 @@ For each spacing (the distance-grid resolution follows it), the demo cell with o
 * cached load: the same with the model in the on-disk cache (a temporary folder), and the
   model load alone;
 * precise checks/s: ``collision_model.check(poses, precise=True)`` on sampled trajectories
-  between the stations (poses precomputed), best of 3;
+  between the stations (poses precomputed), best of 3; and verdicts only
+  (``at_least=margin, exact=False``: collision or not, as a search asks);
 
 Times are CPU seconds of this process (everything runs on one thread), so that they mean
 one core even on a shared machine; the load average is printed at the end.
@@ -155,7 +156,10 @@ def main() -> None:
         P = cell.body_poses(Q)
         r = model.check(P)
         assert np.array_equal(r.clearance_m, cell.collision_model.check(P).clearance_m)
-        rate = len(Q) / cpu_best_of(lambda m=model: m.check(P, validate=False), 3)  # noqa: B023
+        rate = len(Q) / cpu_best_of(lambda m=model, p=P: m.check(p, validate=False), 3)
+        verdict = len(Q) / cpu_best_of(
+            lambda m=model, p=P: m.check(p, validate=False, at_least=m.margin, exact=False), 3
+        )
         mem = model.memory
         grid_ours = cell.collision_model._grid
         del cell, cell2, model
@@ -172,23 +176,27 @@ def main() -> None:
             del cold
         else:
             old = f"{ISSUE_OLD_BUILD.get(sp, float('nan')):7.1f} s* "
-        rows.append((sp, pts, t_ours, old, t_cached, t_load, rate, mem))
+        rows.append((sp, pts, t_ours, old, t_cached, t_load, rate, verdict, mem))
         print(
             f"{sp * 100:4.1f} cm  {pts:>9,} pts  build ours {t_ours:6.1f} s (model {t_model:5.1f}) "
             f"old {old}  cached {t_cached:5.2f} s (model {t_load:4.2f})  "
-            f"precise {rate:>9,.0f} cfg/s (issue: {ISSUE_OLD_CHECKS.get(sp, 0):,})  "
+            f"precise {rate:>9,.0f} cfg/s (issue: {ISSUE_OLD_CHECKS.get(sp, 0):,}), "
+            f"verdicts {verdict:>9,.0f} cfg/s  "
             f"memory {sum(mem.values()) / 2**20:6.1f} MiB",
             flush=True,
         )
     print()
-    print("| spacing | machine points | build (ours) | build (before) | cached load (model) "
-          "| precise checks/s, 1 core | memory (grids / buckets / trees) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|")
-    for sp, pts, t_ours, old, t_cached, t_load, rate, mem in rows:
+    print(
+        "| spacing | machine points | build (ours) | build (before) | cached load (model) "
+        "| precise checks/s, 1 core | verdicts only | memory (grids / buckets / trees) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for sp, pts, t_ours, old, t_cached, t_load, rate, verdict, mem in rows:
         mib = {k: v / 2**20 for k, v in mem.items()}
         print(
             f"| {sp * 100:g} cm | {pts:,} | {t_ours:.1f} s | {old.replace('=', '').strip()} | "
-            f"{t_cached:.2f} s ({t_load:.2f} s) | {rate:,.0f} | {sum(mib.values()):.0f} MiB "
+            f"{t_cached:.2f} s ({t_load:.2f} s) | {rate:,.0f} | {verdict:,.0f} | "
+            f"{sum(mib.values()):.0f} MiB "
             f"({mib['grids']:.0f} / {mib['buckets']:.0f} / {mib['trees']:.1f}) |"
         )
     print("(* as measured in issue 19; '=' after a time: the grids are bit-identical)")
