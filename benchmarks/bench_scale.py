@@ -40,6 +40,7 @@ one_core()
 
 import argparse  # noqa: E402
 import resource  # noqa: E402
+import shutil  # noqa: E402
 import subprocess  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -234,3 +235,6 @@ def check_wall(tmp: Path) -> None:
 
 if __name__ == "__main__":
     main()
+    for d in Path(tempfile.gettempdir()).glob("bench_scale_*"):
+        if d.is_dir() and d.stat().st_uid == os.getuid():
+            shutil.rmtree(d, ignore_errors=True)
