@@ -202,6 +202,7 @@ def main() -> None:
         )
     print("(* as measured in issue 19; '=' after a time: the grids are bit-identical)")
     check_wall(tmp)
+    shutil.rmtree(tmp, ignore_errors=True)  # the cells and caches of this run
 
 
 def check_wall(tmp: Path) -> None:
@@ -235,6 +236,3 @@ def check_wall(tmp: Path) -> None:
 
 if __name__ == "__main__":
     main()
-    for d in Path(tempfile.gettempdir()).glob("bench_scale_*"):
-        if d.is_dir() and d.stat().st_uid == os.getuid():
-            shutil.rmtree(d, ignore_errors=True)
