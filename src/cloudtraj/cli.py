@@ -67,6 +67,12 @@ def _main(
 
 
 CellArg = Annotated[str, typer.Argument(help="A cell YAML file, or 'demo' for the built-in cell.")]
+NoCache = Annotated[
+    bool,
+    typer.Option(
+        "--no-cache", help="Build the collision model instead of loading it from the cache."
+    ),
+]
 
 
 def _console() -> Any:
@@ -114,9 +120,11 @@ def _run(fn: Any) -> Any:
         _fail(1, f"internal error {type(exc).__name__}: {exc} (CLOUDTRAJ_DEBUG=1 shows where)")
 
 
-def _cell(path: str, allow_outside: bool = False) -> Any:
+def _cell(path: str, allow_outside: bool = False, no_cache: bool = False) -> Any:
     from cloudtraj.workcell.cell import Workcell
 
+    if no_cache:
+        os.environ["CLOUDTRAJ_NO_CACHE"] = "1"  # inherited by the search's processes too
     if path == "demo":
         return Workcell.demo()
     return Workcell.from_yaml(path, allow_outside=allow_outside)
@@ -187,6 +195,7 @@ def demo(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("demo_out"),
     quick: Annotated[bool, typer.Option(help="Small search (under 2 minutes on 2 cores).")] = False,
     seed: Annotated[int, typer.Option(help="Seed of every search.")] = 1,
+    no_cache: NoCache = False,
 ) -> None:
     """The chapter's case study on the built-in cell (M1 -> M2): every profile at alpha 0.25,
     0.5 and 0.75 (alpha trades time against smoothness: 0 = smoothest, 1 = fastest), the
@@ -202,7 +211,7 @@ def demo(
 
         _int_in("--seed", seed, 0, MAX_SEED)
         _check_out_dir(out)
-        cell = _cell("demo")
+        cell = _cell("demo", no_cache=no_cache)
         console.print(f"[bold]{cell.name}[/]\n{cell.robot.describe()}")
         import signal
 
@@ -319,6 +328,7 @@ def plan_cmd(
         typer.Option(help="Processes sharing the search (default: the allowed cores)."),
     ] = None,
     allow_outside: AllowOutside = False,
+    no_cache: NoCache = False,
 ) -> None:
     """Plan one transfer; write plan.json, trajectory.csv, figures and viewer.html.
 
@@ -346,7 +356,7 @@ def plan_cmd(
         if from_ == to:
             _bad("--to", "is the start station: a transfer needs two different stations", to)
         _check_out_dir(out)
-        c = _cell(cell, allow_outside)
+        c = _cell(cell, allow_outside, no_cache)
         for arg, name in (("--from", from_), ("--to", to)):
             if name not in c.stations:
                 _bad(arg, f"no station named '{name}'; the cell has {', '.join(c.stations)}", name)
@@ -406,6 +416,7 @@ def check(
         Path, typer.Argument(help="CSV with columns t, q1..q6 (rad), optionally more.")
     ],
     allow_outside: AllowOutside = False,
+    no_cache: NoCache = False,
 ) -> None:
     """Check a joint trajectory against the limits and collisions (1 ms resampling).
 
@@ -434,7 +445,7 @@ def check(
                 file=str(traj),
                 field="t",
             )
-        c = _cell(cell, allow_outside)
+        c = _cell(cell, allow_outside, no_cache)
         n = c.robot.n_joints
         if q.shape[1] < n:
             raise InputError(
@@ -629,6 +640,7 @@ def cell_cmd(
     cell: CellArg,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cell_out"),
     allow_outside: AllowOutside = False,
+    no_cache: NoCache = False,
 ) -> None:
     """Draw a cell (top and isometric maps, viewer) and check its stations before planning.
 
@@ -644,8 +656,16 @@ def cell_cmd(
         from cloudtraj.report.viewer import write_viewer
 
         _check_out_dir(out)
-        c = _cell(cell, allow_outside)
+        c = _cell(cell, allow_outside, no_cache)
         console.print(repr(c))
+        cm = c.collision_model
+        mem = cm.memory
+        console.print(
+            f"collision model: resolution {cm.resolution:g} m, memory "
+            f"{sum(mem.values()) / 2**20:.1f} MiB ("
+            + ", ".join(f"{k} {v / 2**20:.1f}" for k, v in mem.items())
+            + " MiB)"
+        )
         q0 = c.station_q(next(iter(c.stations)))
         clouds = scene_clouds(c, q0)
         st = np.array([s.tcp[:3, 3] for s in c.stations.values()])
