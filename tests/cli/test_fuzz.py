@@ -66,6 +66,16 @@ class Case:
 # ----------------------------------------------------------------------------- helpers
 
 
+def _demo_name() -> str:
+    """The built-in demo cell's name, read from its YAML."""
+    from importlib import resources
+
+    import yaml
+
+    ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
+    return str(yaml.safe_load(ref.read_text(encoding="utf-8"))["name"])
+
+
 def _leaves(obj: Any, path: tuple[Any, ...] = ()) -> list[tuple[tuple[Any, ...], Any]]:
     out = []
     if isinstance(obj, dict):
@@ -569,6 +579,7 @@ def cli_cases(rng: random.Random) -> list[Case]:
     good_csv = "t,q1,q2,q3,q4,q5,q6\n0,0,0,0,0,0,0\n0.5,0.1,0.1,0.1,0.1,0.1,0.1\n1,0.2,0.2,0.2,0.2,0.2,0.2\n"
     good_plan = {
         "status": "feasible",
+        "cell": _demo_name(),  # the RAPID export takes its tool data from this cell
         "profile": "bspline",
         "execution_time_s": 1.0,
         "feasible": True,
