@@ -477,6 +477,7 @@ def _plan_dir(tmp_path: Path, name: str, start: str, goal: str, cell: str) -> Pa
     qdd = np.outer((60 * s - 180 * s**2 + 120 * s**3) / 4.0, a)
     to_csv(d / "trajectory.csv", t, q, qd, qdd)
     meta = {"cell": cell, "profile": "quintic", "start": start, "goal": goal}
+    meta |= {"status": "feasible", "execution_time_s": 2.0}
     (d / "plan.json").write_text(json.dumps(meta))
     return d / "plan.json"
 

@@ -352,7 +352,8 @@ def test_non_finite_robot_numbers_are_refused(tmp_path, field, value, text):
     path = _cell(tmp_path, lambda d: d.__setitem__("robot", {"model": "robot.yaml"}))
     with pytest.raises(InputError, match=_msg(robot, field, text)) as exc:
         Workcell.from_yaml(path)
-    assert exc.value.file == str(robot) and exc.value.field == field
+    # the cell file's field that names the robot file, then the robot file's own field
+    assert exc.value.file == str(path) and exc.value.field == "robot.model"
 
 
 def test_robot_file_base_is_valid(tmp_path):
