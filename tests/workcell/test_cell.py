@@ -18,7 +18,9 @@ from cloudtraj.workcell.cell import Workcell
 
 DT = 0.01
 T_MOVE = 3.0
-VIA_WRIST = (-0.07, -1.66, 1.97)  # m, base frame (the chapter's via-point region)
+# m, base frame (the chapter's via-point region); x was -0.07 before the clearance counted the
+# sampling (the tool then clips M2 at the end, 1.7 cm from the true surfaces)
+VIA_WRIST = (0.1, -1.66, 1.97)
 REGION = {"x": (-0.24, 0.63), "y": (-2.24, -1.52), "z": (1.69, 2.38)}
 
 
@@ -134,9 +136,10 @@ def test_via_point_detour_is_free(cell):
 
 # ---------------------------------------------------------------- 2. check vs brute force
 def _brute_force(cell: Workcell, Q: np.ndarray, upto: float = 0.5):
-    """Exact minimum point distance over the checked pairs (``inf`` beyond ``upto`` m),
-    eq. 6.6 on the clouds' boxes (grown by the margin) and the boxes' separation, from the
-    clouds moved here with ``robot.link_frames``."""
+    """Exact minimum point distance over the checked pairs (self pairs included), each
+    less the pair's inflation for sampling (``inf`` beyond ``upto`` m), eq. 6.6 on the
+    clouds' boxes (grown by the margin and the inflation) and the boxes' separation (less
+    the inflation), from the clouds moved here with ``robot.link_frames``."""
     robot, n = cell.robot, cell.robot.n_joints
     body_cloud, body_frame = {}, {}
     for k in range(1, n + 1):
@@ -150,6 +153,7 @@ def _brute_force(cell: Workcell, Q: np.ndarray, upto: float = 0.5):
     obstacles[robot.link_names[0]] = cell.link_clouds[0].points @ B[:3, :3].T + B[:3, 3]
     obs_tree = {k: cKDTree(v) for k, v in obstacles.items()}
     pairs = cell.collision_model.checked_pairs
+    infl = cell.collision_model.pair_inflation
     assert len(pairs) == len(set(pairs))
     F = robot.link_frames(Q, B)
     dmin = np.full(len(Q), np.inf)
@@ -161,7 +165,7 @@ def _brute_force(cell: Workcell, Q: np.ndarray, upto: float = 0.5):
             name: P @ F[i, body_frame[name], :3, :3].T + F[i, body_frame[name], :3, 3]
             for name, P in body_cloud.items()
         }
-        for a, b in pairs:
+        for p, (a, b) in enumerate(pairs):
             A = world[a]
             if b in obstacles:
                 Bp, tree = obstacles[b], obs_tree[b]
@@ -169,13 +173,13 @@ def _brute_force(cell: Workcell, Q: np.ndarray, upto: float = 0.5):
                 Bp = world[b]
                 tree = cKDTree(Bp)
             d, _ = tree.query(A, distance_upper_bound=upto)
-            dmin[i] = min(dmin[i], d.min())
+            dmin[i] = min(dmin[i], d.min() - infl[p])
             alo, ahi = A.min(0), A.max(0)
             blo, bhi = Bp.min(0), Bp.max(0)
-            if np.all((blo - m <= ahi) & (bhi + m >= alo)):
+            if np.all((blo - m - infl[p] <= ahi) & (bhi + m + infl[p] >= alo)):
                 aabb[i] = True
             g = np.maximum(np.maximum(blo - ahi, alo - bhi), 0.0)
-            gap[i] = min(gap[i], float(np.linalg.norm(g)))
+            gap[i] = min(gap[i], float(np.linalg.norm(g)) - infl[p])
     return dmin, aabb, gap
 
 
@@ -191,9 +195,9 @@ def bf_configs(cell):
     edge = traj.sample(np.linspace((first - 1) * DT, first * DT, 5)).q
     lo, hi = np.minimum(q0, q1) - 0.25, np.maximum(q0, q1) + 0.25
     box = rng.uniform(lo, hi, (22, 6))
-    # arm up, tool in line with the forearm: far from the machines (lower_arm-base stays
-    # about 0.2 m, so no configuration of this cell is beyond max_distance)
-    far = np.array([[0.3, -0.5, -1.0, 0.0, 0.0, 0.0], [-1.8, -0.49, -0.99, 0.23, -0.09, 0.52]])
+    # far from the machines and from the robot's own links: the arm up, tool in line with
+    # the forearm, and the best of 20,000 random configurations (seed 0)
+    far = np.array([[0.3, -0.35, -1.2, 0.0, 0.0, 0.0], [1.43, 0.46, 1.11, 4.96, -0.02, 3.63]])
     Q = np.concatenate([path, edge, box, far])
     return Q, _brute_force(cell, Q)
 
@@ -238,8 +242,185 @@ def test_collision_model_pairs_are_the_documented_ones(cell):
     machines = [m.name for m in cell.machines]
     want = {(b, m) for b in bodies for m in machines}
     want |= {(b, "base") for b in bodies if b != names[1]}
-    want |= {("gripper", names[k]) for k in range(1, 5)}
+    chain = [names[0], *bodies]
+    # every pair of the robot's own bodies but the adjacent ones, the two always in contact
+    # and the cell file's override
+    allowed = {("lower_arm", "forearm"), ("wrist", "gripper"), ("forearm", "flange")}
+    want |= {
+        (chain[i], chain[j])
+        for i in range(1, len(chain))
+        for j in range(i + 2, len(chain))
+        if (chain[i], chain[j]) not in allowed
+    }
     assert pairs == want
+    assert ("column", "upper_arm") in pairs
+
+
+# ---------------------------------------------------------------- 2b. self-collision
+FOLDED = np.array([0.0, -1.13, -1.95, 0.0, 0.0, 0.0])  # upper arm folded into the column
+
+
+def _pair_distance(cell: Workcell, q: np.ndarray, a: str, b: str) -> float:
+    """Point distance between two of the robot's own bodies (world frame, cKDTree)."""
+    n = cell.robot.n_joints
+    F = cell.robot.link_frames(q, cell.base)
+    idx = {name: k for k, name in enumerate(cell.robot.link_names)}
+    idx[cell.tool.name] = n + 1
+
+    def world(name: str) -> np.ndarray:
+        k = idx[name]
+        P = cell.tool.cloud.points if k == n + 1 else cell.link_clouds[k].points
+        return P @ F[k, :3, :3].T + F[k, :3, 3]
+
+    return float(cKDTree(world(b)).query(world(a))[0].min())
+
+
+def test_allowed_contacts_derived_like_moveit(cell):
+    cm = cell.contacts
+    assert cm.names == ("base", *cell.robot.link_names[1:], "gripper")
+    reasons = cm.allowed
+    for a, b in zip(cm.names[:-1], cm.names[1:], strict=True):
+        assert reasons[(a, b)] == "adjacent"
+    assert reasons[("lower_arm", "forearm")].startswith("always in contact")
+    assert reasons[("wrist", "gripper")].startswith("always in contact")
+    assert reasons[("forearm", "flange")] == "cell file (collision.allowed_contacts)"
+    assert len(reasons) == 10
+    # the "never" pairs stay checked
+    assert cm.never and set(cm.never) <= set(cm.checked)
+    # always in contact, by brute force on configurations of another seed: the elbow
+    # housing sits in the lower arm's fork (a constant gap of 2.2 cm for the gripper and
+    # wrist, under the margin plus the sampling's inflation)
+    model = cell.collision_model
+    rng = np.random.default_rng(77)
+    lo, hi = cell.robot.limits.lower, cell.robot.limits.upper
+    from cloudtraj.geometry.collision import inflation
+
+    cover = dict(zip(cm.names, [*cell.link_covering, cell.tool.covering], strict=True))
+    for a, b in [("lower_arm", "forearm"), ("wrist", "gripper")]:
+        thr = cell.margin + inflation(cover[a], cover[b], cell.margin)
+        d = [_pair_distance(cell, q, a, b) for q in rng.uniform(lo, hi, (20, 6))]
+        assert max(d) < thr, (a, b, max(d), thr)
+    # a pair that is checked is clear somewhere: column vs upper arm at the home pose
+    assert _pair_distance(cell, cell.home(), "column", "upper_arm") > 0.3
+    # deterministic, and the same on another seed
+    from cloudtraj.workcell.acm import allowed_contacts
+
+    kw = {"link_covering": cell.link_covering, "tool_covering": cell.tool.covering}
+    args = (cell.robot, cell.link_clouds, "gripper", cell.tool.cloud, cell.margin)
+    again = allowed_contacts(*args, seed=0, **kw)
+    other = allowed_contacts(*args, seed=1, **kw)
+    derived = {k for k, v in reasons.items() if not v.startswith("cell file")}
+    assert set(again.allowed) == derived == set(other.allowed)
+    assert again.contact_fraction == allowed_contacts(*args, seed=0, **kw).contact_fraction
+    assert model.n_bodies == 7
+
+
+def test_upper_arm_folded_into_column_is_a_collision(cell, tmp_path, demo_yaml):
+    rep = cell.check(FOLDED[None])
+    assert rep.collision[0]
+    assert rep.pairs[0] == ("column", "upper_arm")
+    p = cell.collision_model.checked_pairs.index(("column", "upper_arm"))
+    infl = cell.collision_model.pair_inflation[p]
+    d = _pair_distance(cell, FOLDED, "column", "upper_arm")
+    assert d - infl < cell.margin
+    assert rep.clearance_m[0] == pytest.approx(d - infl, abs=1e-9)
+    # allowed by the cell file, the same configuration is free: no other pair is close
+    data = dict(demo_yaml)
+    data["collision"] = {
+        **demo_yaml["collision"],
+        "allowed_contacts": [["forearm", "flange"], ["upper_arm", "column"]],
+    }
+    c2 = Workcell.from_yaml(_write(tmp_path / "cell.yaml", data))
+    assert ("column", "upper_arm") not in c2.collision_model.checked_pairs
+    assert not c2.check(FOLDED[None]).collision[0]
+
+
+def test_check_contacts_forces_a_pair_and_bad_names_are_refused(tmp_path, demo_yaml):
+    from cloudtraj.errors import InputError
+
+    data = dict(demo_yaml)
+    data["collision"] = {**demo_yaml["collision"], "check_contacts": [["base", "column"]]}
+    data["collision"].pop("allowed_contacts")
+    path = _write(tmp_path / "cell.yaml", data)
+    c = Workcell.from_yaml(path, validate=False)
+    assert ("column", "base") in c.collision_model.checked_pairs
+    assert ("forearm", "flange") in c.collision_model.checked_pairs
+    for field, pairs, msg in [
+        ("allowed_contacts", [["forearm", "elbow"]], "names 'elbow', which is not a body"),
+        ("check_contacts", [["forearm", "forearm"]], "pairs 'forearm' with itself"),
+        ("allowed_contacts", [["forearm", "wrist", "flange"]], "at most 2 items"),
+    ]:
+        data["collision"] = {**demo_yaml["collision"], field: pairs}
+        bad = _write(tmp_path / "bad.yaml", data)
+        with pytest.raises(InputError, match=msg) as exc:
+            Workcell.from_yaml(bad, validate=False)
+        assert f"collision.{field}[0]" in str(exc.value) and "bad.yaml" in str(exc.value)
+    data["collision"] = {
+        **demo_yaml["collision"],
+        "allowed_contacts": [["column", "upper_arm"]],
+        "check_contacts": [["upper_arm", "column"]],
+    }
+    with pytest.raises(InputError, match="both allowed and checked"):
+        Workcell.from_yaml(_write(tmp_path / "both.yaml", data), validate=False)
+
+
+def test_check_matches_brute_force_on_random_configurations(cell):
+    """Uniform in the joint bounds: verdicts and exact clearances (self pairs included)."""
+    rng = np.random.default_rng(31)
+    lo, hi = cell.robot.limits.lower, cell.robot.limits.upper
+    Q = np.vstack([rng.uniform(lo, hi, (40, 6)), FOLDED])
+    dmin, _, _ = _brute_force(cell, Q)
+    model = cell.collision_model
+    rep = cell.check(Q)
+    np.testing.assert_array_equal(rep.collision, dmin < cell.margin)
+    band = dmin < cell.margin + model.tolerance
+    np.testing.assert_allclose(rep.clearance_m[band], dmin[band], rtol=0, atol=1e-9)
+    capped = np.minimum(dmin[~band], model.max_distance)
+    assert np.all(rep.clearance_m[~band] >= capped - 1e-9)
+    assert np.all(rep.clearance_m[~band] <= capped + model.tolerance)
+    own = set(cell.contacts.names)
+    selfhit = [i for i in np.flatnonzero(rep.collision) if rep.pairs[i][1] in own]
+    assert len(selfhit) >= 3 and 3 <= len(Q) - rep.collision.sum()
+
+
+def test_sweeps_bound_the_motion_of_self_pairs(cell):
+    """pair_steps and motion_deltas of a self pair bound the relative displacement of the
+    source's points in the target's frame (brute force), so the planner's swept checks and
+    proofs cover self pairs as they do machines."""
+    model = cell.collision_model
+    q0 = cell.home()
+    Q = q0 + np.linspace(0.0, 1.0, 9)[:, None] * np.array([0.4, -1.0, -1.9, 1.0, 1.2, -0.8])
+    poses = cell.body_poses(Q)
+    steps = model.pair_steps(poses)
+    deltas = model.motion_deltas(poses[:1], poses, np.zeros(len(Q), dtype=np.int64))
+    clouds = [cell.link_clouds[k] if k <= 6 else cell.tool.cloud for k in cell.body_frames]
+    n_self = 0
+    for p, (a, b) in enumerate(model.checked_pairs):
+        if b in model.obstacle_names:
+            continue
+        n_self += 1
+        ia, ib = model.body_names.index(a), model.body_names.index(b)
+        if len(clouds[ia]) > len(clouds[ib]):  # the bound is of the smaller body's points
+            ia, ib = ib, ia
+        rel = np.linalg.solve(poses[:, ib], poses[:, ia])  # a in b's frame, (N, 4, 4)
+        X = np.einsum("nij,pj->npi", rel[:, :3, :3], clouds[ia].points) + rel[:, None, :3, 3]
+        moved = np.linalg.norm(X[1:] - X[:-1], axis=2).max(axis=1)
+        assert np.all(moved <= steps[:, p] + 1e-12)
+        assert np.all(np.linalg.norm(X - X[:1], axis=2).max(axis=1) <= deltas[:, p] + 1e-12)
+        assert moved.max() > 0.01
+    assert n_self == sum(a != "base" for a, _ in cell.contacts.checked)  # base: an obstacle
+    # a coarse swept check (as the planner's) of a motion through the column: a contact of
+    # the dense motion is never hidden between the coarse samples
+    a, b = np.array([0.0, -1.13, -0.6, 0, 0, 0]), np.array([0.0, -1.13, -3.1, 0, 0, 0])
+    dense = a + np.linspace(0, 1, 400)[:, None] * (b - a)
+    hit = cell.check(dense).collision
+    assert hit.any() and not hit[0]
+    coarse = a + np.linspace(0, 1, 6)[:, None] * (b - a)
+    P = cell.body_poses(coarse)
+    st = model.pair_steps(P)
+    zero = np.zeros((1, st.shape[1]))
+    sw = 0.5 * np.maximum(np.vstack([zero, st]), np.vstack([st, zero]))
+    assert model.check(P, sweep=sw).collision.any()
 
 
 # ---------------------------------------------------------------- 3. tool moves with flange
@@ -290,7 +471,11 @@ def _cell_dict(machine_geometry: list, machine_pose: dict | None = None) -> dict
             {"name": "M", "pose": machine_pose or {}, "geometry": machine_geometry},
         ],
         "stations": [{"name": "S", "tcp": {"xyz": [1.6, -0.8, 1.0], "rpy_deg": [0, 180, 0]}}],
-        "collision": {"spacing": _SPACING, "margin": 0.02},
+        "collision": {
+            "spacing": _SPACING,
+            "margin": 0.02,
+            "allowed_contacts": [["forearm", "flange"]],  # as in the demo cell
+        },
     }
 
 
@@ -342,20 +527,35 @@ def test_machine_from_ply_pcd_stl_equals_primitive_box(file_cells):
         c = cells[key]
         np.testing.assert_array_equal(c.machines[0].cloud.points, prim.machines[0].cloud.points)
         rep = c.check(Q)
-        np.testing.assert_array_equal(rep.collision, ref.collision)
-        np.testing.assert_array_equal(rep.clearance_m, ref.clearance_m)
+        # the same points, but taken as the measured surface: no inflation for the machine
+        assert c.machines[0].covering == (0.0, 0.0)
+        assert prim.machines[0].covering == PointCloud.box_covering(_BOX["size"], _SPACING)
+        gain = prim.collision_model.pair_inflation - c.collision_model.pair_inflation
+        on_m = np.array([b == "M" for _, b in c.collision_model.checked_pairs])
+        assert np.all(gain[on_m] > 0.005) and np.all(gain[~on_m] == 0.0)
+        assert np.all(rep.clearance_m >= ref.clearance_m)
+        assert np.all(rep.clearance_m <= ref.clearance_m + gain.max() + 1e-12)
+        assert not np.any(rep.collision & ~ref.collision)
+        assert np.any(rep.clearance_m > ref.clearance_m + 0.005)
     stl = cells["stl"]
     np.testing.assert_allclose(
         stl.machines[0].cloud.bounds, prim.machines[0].cloud.bounds, atol=1e-9
     )
     rep = stl.check(Q)
-    # different samples of the same surface: clearances agree within the spacing, and the
-    # verdicts agree wherever the primitive's clearance is not within a spacing of the margin
-    near = ref.clearance_m < stl.collision_model.max_distance - _SPACING
-    np.testing.assert_allclose(rep.clearance_m[near], ref.clearance_m[near], atol=_SPACING)
-    clear_cut = np.abs(ref.clearance_m - prim.margin) > _SPACING
-    assert clear_cut.sum() >= len(Q) // 2
-    np.testing.assert_array_equal(rep.collision[clear_cut], ref.collision[clear_cut])
+    # different samples of the same surface, each with its own inflation (the mesh's
+    # covering is the whole spacing): where both collide with the machine, the point
+    # distances (clearance plus the pair's inflation) agree within the spacing
+    assert stl.machines[0].covering == (_SPACING, 0.0)
+    both = np.flatnonzero(rep.collision & ref.collision)
+    assert len(both) >= 10
+    for i in both:
+        raw = []
+        for c, r in ((stl, rep), (prim, ref)):
+            assert r.pairs[i][1] == "M"
+            p = c.collision_model.checked_pairs.index(r.pairs[i])
+            raw.append(r.clearance_m[i] + c.collision_model.pair_inflation[p])
+        assert abs(raw[0] - raw[1]) <= _SPACING
+    assert np.all(rep.collision[ref.clearance_m < -0.02])
 
 
 # ------------------------------------------------------------------- 6. URDF robot
@@ -366,6 +566,7 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
     data = _cell_dict([{"box": {"size": _BOX["size"]}}], {"xyz": _BOX["xyz"]})
     data["robot"] = {"urdf": str(ros_urdf.resolve())}
     data["collision"]["spacing"] = 0.05
+    data["collision"].pop("allowed_contacts")  # the URDF's links are link_1..link_6
     path = _write(tmp_path / "urdf_cell.yaml", data)
     # The URDF carries no OPW parameters; the loader recognises the ortho-parallel chain
     # with its spherical wrist (forearm 1.392 m on the 185/2.8) and verifies the analytic IK.

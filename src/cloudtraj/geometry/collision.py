@@ -20,8 +20,28 @@ Two phases, both vectorised over configurations in one compiled (numba) kernel:
   opened; points that may still be closer than ``margin + tolerance`` get exact distances
   from the bucketed points.
 
-Guarantees of :meth:`CollisionModel.check` with ``precise=True`` (``d*`` is the true
-minimum point-to-point distance over the checked pairs, ``tol`` is
+**Sampled surfaces.** A cloud sampled from a box, cylinder or mesh misses the true surface
+between its points. Each cloud may carry its covering ``(linear, planar)``
+(``body_covering``, ``obstacle_covering``; from ``PointCloud.box_covering`` and the like):
+``planar`` bounds the distance from a surface point to a sample in the same face (or
+edge) of a convex part, ``linear`` any other gap (a cylinder's to its inscribed prism, a
+mesh's covering radius). Two parts at true distance ``d`` have samples at most
+``sqrt(d^2 + P^2) + l`` apart, ``P = hypot(planar_a, planar_b)``, ``l = linear_a +
+linear_b`` (from the closest points, step to a sample in the face of one, project it
+onto the other, step to a sample there: both steps are perpendicular to the gap), so
+``d >= sqrt((point distance - l)^2 - P^2)``. That bound is at least the margin exactly
+when the point distance is at least ``margin + inflation_p`` with the constant
+``inflation_p = l + sqrt(margin^2 + P^2) - margin``, and above that it grows at
+least as fast as the point distance. So pair p's point distance is lowered by
+``inflation_p`` everywhere (as a sweep is): the verdicts are sound for the true surfaces,
+and every clearance of at least the margin is a lower bound of the true surface
+distance, at most ``l + P`` below it (below the margin it ranks contacts but bounds
+nothing). Being a constant shift it keeps the clearance 1-Lipschitz in the motion, so
+sweeps and :meth:`CollisionModel.motion_deltas` proofs stay valid. Scanned clouds are
+their own surface (covering 0).
+
+Guarantees of :meth:`CollisionModel.check` with ``precise=True`` (``d*`` is the minimum
+over the checked pairs of the point-to-point distance less the pair's inflation, ``tol`` is
 :attr:`CollisionModel.tolerance` = ``sqrt(3) * resolution`` plus 2 micrometres):
 
 * ``collision[i] == (d* < margin)`` exactly: a collision is never missed nor invented;
@@ -48,7 +68,7 @@ from cloudtraj._validate import positive_float
 from cloudtraj.errors import InputError
 from cloudtraj.geometry.pointcloud import PointCloud
 
-__all__ = ["CollisionModel", "CollisionReport"]
+__all__ = ["CollisionModel", "CollisionReport", "inflation"]
 
 _EPS = 1e-6  # m, safety on the grid's rounding (bounds are loosened by this much)
 _LEVELS = 255  # grid values are uint8 steps of pad / _LEVELS; _LEVELS means "at least pad"
@@ -237,6 +257,10 @@ class CollisionModel:
     max_distance : float, m
         Clearance is computed up to this distance and capped there; sets the grid
         padding (memory ~ (box + 2 * max_distance)^3 / resolution^3 floats per target).
+    body_covering, obstacle_covering : sequence of (float, float), m, optional
+        Per body / obstacle, ``(linear, planar)``: how far its true surface may lie from
+        its points (see the module docstring, "Sampled surfaces"); default 0 (the points
+        are the surface). Sets :attr:`pair_inflation`.
 
     Notes
     -----
@@ -254,6 +278,8 @@ class CollisionModel:
         resolution: float | None = None,
         *,
         max_distance: float = 0.25,
+        body_covering: Sequence[tuple[float, float]] | None = None,
+        obstacle_covering: Sequence[tuple[float, float]] | None = None,
     ) -> None:
         obs = _named_clouds(obstacles, "obstacles")
         bods = _named_clouds(bodies, "bodies")
@@ -309,6 +335,17 @@ class CollisionModel:
                 tgt_clouds.append(bods[tgt][1].points)
             pairs.append((src, body_tgt[tgt], tgt, a, no + b))
         self._pairs = np.array(pairs, dtype=np.int64).reshape(-1, 5)
+        cov_b = _covering(body_covering, nb, "body_covering")
+        cov_o = _covering(obstacle_covering, no, "obstacle_covering")
+        infl = []
+        for a, code in self._pairs[:, 3:5]:
+            other = cov_o[code] if code < no else cov_b[code - no]
+            mine = cov_b[a]
+            infl.append(inflation(mine, other, margin_f))
+        #: (P,) float, m: what each checked pair's point distance is lowered by (see the
+        #: module docstring, "Sampled surfaces"), in :attr:`checked_pairs` order
+        self.pair_inflation = np.ascontiguousarray(infl, dtype=np.float64).reshape(-1)
+        self.pair_inflation.setflags(write=False)
         # relative motions: one per distinct (source, target body); obstacle pairs share
         # their source body's motion in the world
         keys, which = np.unique(self._pairs[:, [0, 2]], axis=0, return_inverse=True)
@@ -594,7 +631,8 @@ class CollisionModel:
         if len(self._pairs):
             args = (
                 bool(precise), not bool(exact), self._hull, self._hull_off, self._obs_box,
-                self._pairs, self.margin, self.resolution, self.tolerance, self.exact_band,
+                self._pairs, self.pair_inflation, self.margin, self.resolution,
+                self.tolerance, self.exact_band,
                 self.max_distance,
                 self._t_origin, self._t_dims, self._t_box, self._t_goff, self._grid,
                 self._t_soff, self._start, self._t_poff, self._tpts,
@@ -673,6 +711,28 @@ def _threads() -> int:
 
 
 _positive = positive_float
+
+
+def inflation(cover_a: tuple[float, float], cover_b: tuple[float, float], margin: float) -> float:
+    """What a pair's point distance is lowered by, m, for the coverings ``(linear,
+    planar)`` of its two clouds and the margin (see the module docstring, "Sampled
+    surfaces"): ``l + sqrt(margin^2 + P^2) - margin``."""
+    lin = cover_a[0] + cover_b[0]
+    return lin + math.hypot(margin, cover_a[1], cover_b[1]) - margin
+
+
+def _covering(items: Any, n: int, what: str) -> list[tuple[float, float]]:
+    """Validated (linear, planar) covering radii, m, one per cloud (default zeros)."""
+    if items is None:
+        return [(0.0, 0.0)] * n
+    arr = np.asarray(items, dtype=np.float64)
+    if arr.shape != (n, 2) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise InputError(
+            f"{what} must be {n} pairs (linear, planar) of finite radii >= 0 (m)",
+            field=what,
+            value=arr.shape,
+        )
+    return [(float(a), float(b)) for a, b in arr]
 
 
 def _nonneg(value: Any, name: str) -> float:
@@ -965,7 +1025,7 @@ def _nearest_within(
 @numba.njit(cache=True, nogil=True)
 def _kernel(
     T, rows, query, sweep, sw_row, sw_col, exact_boxes, local_box,
-    precise, early, hull, hull_off, obs_box, pairs, margin, h, tol, band, maxd,
+    precise, early, hull, hull_off, obs_box, pairs, infl, margin, h, tol, band, maxd,
     t_origin, t_dims, t_box, t_goff, grid, t_soff, start, t_poff, tpts,
     spts, nd_sph, nd_tab, root,
     out_coll, out_aabb, out_clear, out_pair,
@@ -1013,7 +1073,7 @@ def _kernel(
         for p in range(npair):
             s = pairs[p, 0]
             tb = pairs[p, 2]
-            sw = sweep[ti * sw_row, sw_col[p]]
+            sw = sweep[ti * sw_row, sw_col[p]] + infl[p]
             grow = margin + sw
             ov = True
             d2 = 0.0
@@ -1069,7 +1129,7 @@ def _kernel(
             s = pairs[p, 0]
             t = pairs[p, 1]
             tb = pairs[p, 2]
-            sw = sweep[ti * sw_row, sw_col[p]]
+            sw = sweep[ti * sw_row, sw_col[p]] + infl[p]
             # transform source body frame -> target frame
             Ms = T[ti, s]
             if tb < 0:

@@ -321,6 +321,54 @@ class PointCloud:
         pts = r * np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
         return PointCloud._trusted(_apply(pts, T))
 
+    # ------------------------------------------------------- covering of samplers
+    @staticmethod
+    def box_covering(size: ArrayLike, spacing: float) -> tuple[float, float]:
+        """How far the true surface of a :meth:`box` may lie from its samples.
+
+        Returns ``(linear, planar)``, m: ``linear`` is 0; ``planar`` is the largest half
+        diagonal of a face's grid cell, so every surface point ``y`` has a sample ``s``
+        within it *in the same face (or edge)*, hence ``s - y`` is perpendicular to any
+        normal of the surface at ``y``. Used by
+        :class:`cloudtraj.geometry.collision.CollisionModel` to inflate distances.
+        """
+        s = as_float_array(size, "size", shape=(3,))
+        h = _positive(spacing, "spacing")
+        steps = sorted(v / (max(2, math.ceil(v / h - 1e-9) + 1) - 1) for v in s)
+        return 0.0, _up(0.5 * math.hypot(steps[1], steps[2]))
+
+    @staticmethod
+    def cylinder_covering(radius: float, length: float, spacing: float) -> tuple[float, float]:
+        """How far the true surface of a :meth:`cylinder` may lie from its samples.
+
+        The mantle samples are the vertices of an inscribed prism (``n`` sides) whose
+        rectangular faces they cover as a grid, and the cap samples lie in the caps' planes.
+        Returns ``(linear, planar)``, m: ``linear`` is the prism's largest gap to the
+        cylinder, ``r (1 - cos(pi / n))``; ``planar`` the largest in-plane distance from a
+        point of a prism face or cap to its nearest sample there (the half diagonal of a
+        mantle cell; on a cap, the worst over radii of the nearest ring's bound
+        ``sqrt((rho - rho_k)^2 + 4 rho rho_k sin^2(pi / (2 n_k)))``, evaluated on a fine
+        grid of radii plus its step).
+        """
+        r = _positive(radius, "radius")
+        L = _positive(length, "length")
+        h = _positive(spacing, "spacing")
+        n_ang = max(8, math.ceil(2 * math.pi * r / h - 1e-9))
+        chord = 2 * r * math.sin(math.pi / n_ang)
+        dz = L / (max(2, math.ceil(L / h - 1e-9) + 1) - 1)
+        mantle = 0.5 * math.hypot(chord, dz)
+        radii = np.linspace(0.0, r, max(2, math.ceil(r / h - 1e-9) + 1))
+        counts = [1] + [max(6, math.ceil(2 * math.pi * rho / h - 1e-9)) for rho in radii[1:-1]]
+        counts.append(n_ang)  # the rim is the mantle's end ring
+        rho = np.linspace(0.0, r, 4001)
+        best = np.full(rho.shape, np.inf)
+        for rk, nk in zip(radii, counts, strict=True):
+            half = math.sin(math.pi / (2 * nk)) if rk > 0 else 0.0
+            w = np.sqrt((rho - rk) ** 2 + 4 * rho * rk * half * half)
+            np.minimum(best, w, out=best)
+        cap = float(best.max()) + 2 * r / 4000  # the minimum of 1-Lipschitz-ish bounds
+        return _up(r * (1 - math.cos(math.pi / n_ang))), _up(max(mantle, cap))
+
     @staticmethod
     def from_mesh(mesh: Any, spacing: float) -> PointCloud:
         """Sample a triangle mesh surface so that no surface point is far from a sample.
@@ -463,6 +511,11 @@ class PointCloud:
 
 
 # ---------------------------------------------------------------------- readers
+def _up(v: float) -> float:
+    """A covering radius rounded up (m): a relative 1e-9 and 1 nm."""
+    return float(v) * (1 + 1e-9) + 1e-9
+
+
 def _read_ply(p: Path, spacing: float | None) -> NDArray[np.float64] | PointCloud:
     import trimesh
 

@@ -50,6 +50,9 @@ class Tool:
     com: Array
     inertia: Array
     cloud: Any  # PointCloud
+    #: how far the true surface may lie from ``cloud``: (linear, planar), m (see
+    #: :class:`~cloudtraj.geometry.collision.CollisionModel`)
+    covering: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,7 @@ class Machine:
 
     name: str
     cloud: Any  # PointCloud
+    covering: tuple[float, float] = (0.0, 0.0)  # as Tool.covering
 
 
 @dataclass(frozen=True)
@@ -114,6 +118,8 @@ class Workcell:
         margin: float,
         source: str = "",
         resolution: float | None = None,
+        allowed_contacts: Any = (),
+        check_contacts: Any = (),
     ) -> None:
         self.name = name
         self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia)
@@ -125,6 +131,19 @@ class Workcell:
         self.margin = float(margin)
         self.resolution = float(resolution) if resolution else self.spacing
         self.source = source
+        #: the cell file's overrides of the allowed-contact matrix (see :attr:`contacts`)
+        self.allowed_override = self._contact_names(allowed_contacts, "allowed_contacts")
+        self.check_override = self._contact_names(check_contacts, "check_contacts")
+        both = {tuple(sorted(p)) for p in self.allowed_override} & {
+            tuple(sorted(p)) for p in self.check_override
+        }
+        if both:
+            a, b = sorted(both)[0]
+            raise InputError(
+                f"the pair [{a}, {b}] is both allowed and checked",
+                file=source or None,
+                field="collision.check_contacts",
+            )
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -158,8 +177,10 @@ class Workcell:
         else:
             robot = Robot.from_yaml(_resolve(folder, r.model, file, "robot.model"))
         t = spec.tool
-        tool_cloud = (
-            _geometry(t.geometry, sp, folder, file, "tool.geometry") if t.geometry else None
+        tool_cloud, tool_cover = (
+            _geometry(t.geometry, sp, folder, file, "tool.geometry")
+            if t.geometry
+            else (None, (0.0, 0.0))
         )
         tool = Tool(
             name=t.name,
@@ -168,12 +189,13 @@ class Workcell:
             com=np.asarray(t.com),
             inertia=np.zeros((3, 3)) if t.inertia is None else np.asarray(t.inertia),
             cloud=tool_cloud,
+            covering=tool_cover,
         )
         machines = []
         for i, m in enumerate(spec.machines):
-            local = _geometry(m.geometry, sp, folder, file, f"machines[{i}].geometry")
+            local, cover = _geometry(m.geometry, sp, folder, file, f"machines[{i}].geometry")
             machines.append(
-                Machine(m.name, local.transform(pose_matrix(m.pose.xyz, m.pose.rpy_deg)))
+                Machine(m.name, local.transform(pose_matrix(m.pose.xyz, m.pose.rpy_deg)), cover)
             )
         stations = {}
         mnames = [m.name for m in spec.machines]
@@ -199,6 +221,8 @@ class Workcell:
             margin=spec.collision.margin,
             source=file,
             resolution=spec.collision.resolution,
+            allowed_contacts=spec.collision.allowed_contacts,
+            check_contacts=spec.collision.check_contacts,
         )
         if validate:
             cell.validate(file)
@@ -334,6 +358,29 @@ class Workcell:
         return out
 
     @cached_property
+    def link_covering(self) -> list[tuple[float, float]]:
+        """Per link cloud (n + 1), how far the true surface of its shapes may lie from its
+        points, ``(linear, planar)`` m (see
+        :class:`~cloudtraj.geometry.collision.CollisionModel`): the largest over its
+        shapes (a mesh: within the spacing of a sample)."""
+        from cloudtraj.geometry.pointcloud import PointCloud
+
+        out = []
+        for shapes in self.robot.shapes:
+            covers = [(0.0, 0.0)]
+            for sh in shapes:
+                if sh.kind == "box":
+                    covers.append(PointCloud.box_covering(sh.size, self.spacing))
+                elif sh.kind == "cylinder":
+                    covers.append(
+                        PointCloud.cylinder_covering(sh.size[0], sh.size[1], self.spacing)
+                    )
+                else:
+                    covers.append((self.spacing, 0.0))
+            out.append(_max_cover(covers))
+        return out
+
+    @cached_property
     def body_frames(self) -> list[int]:
         """Index into ``robot.link_frames`` of each collision body: the links with
         geometry (1..n), then the flange for the tool."""
@@ -341,13 +388,88 @@ class Workcell:
         idx = [k for k in range(1, n + 1) if self.link_clouds[k] is not None]
         return idx + ([n + 1] if self.tool.cloud is not None else [])
 
+    def _contact_names(self, pairs: Any, what: str) -> tuple[tuple[str, str], ...]:
+        """Validated name pairs of a ``collision.<what>`` override."""
+        names = [
+            nm for k, nm in enumerate(self.robot.link_names) if k < len(self.robot.shapes)
+            and self.robot.shapes[k]
+        ]  # fmt: skip
+        if self.tool.cloud is not None:
+            names.append(self.tool.name)
+        out = []
+        for i, pr in enumerate(pairs or ()):
+            field = f"collision.{what}[{i}]"
+            pr = tuple(pr) if isinstance(pr, list | tuple) else (pr,)
+            if len(pr) != 2:
+                raise InputError(
+                    "must be a pair of body names [a, b]", file=self.source or None, field=field,
+                    value=list(pr),
+                )  # fmt: skip
+            for nm in pr:
+                if nm not in names:
+                    raise InputError(
+                        f"names '{nm}', which is not a body with geometry; the bodies are "
+                        f"{', '.join(names)}",
+                        file=self.source or None,
+                        field=field,
+                    )
+            if pr[0] == pr[1]:
+                raise InputError(
+                    f"pairs '{pr[0]}' with itself; give two different bodies",
+                    file=self.source or None,
+                    field=field,
+                )
+            out.append((str(pr[0]), str(pr[1])))
+        return tuple(out)
+
+    @cached_property
+    def contacts(self) -> Any:
+        """The robot's allowed-contact matrix (a :class:`~cloudtraj.workcell.acm.ContactMatrix`),
+        derived once per cell by :func:`~cloudtraj.workcell.acm.allowed_contacts` (2,000
+        configurations, seed 0) and then overridden by the cell file:
+        ``collision.allowed_contacts`` pairs are not checked, ``collision.check_contacts``
+        pairs are checked even if adjacent or always in contact."""
+        from dataclasses import replace
+
+        from cloudtraj.workcell.acm import allowed_contacts
+
+        cm = allowed_contacts(
+            self.robot,
+            self.link_clouds,
+            self.tool.name,
+            self.tool.cloud,
+            self.margin,
+            seed=0,
+            link_covering=self.link_covering,
+            tool_covering=self.tool.covering,
+        )
+        allowed = dict(cm.allowed)
+        for a, b in self.allowed_override:
+            allowed[cm.key(a, b)] = "cell file (collision.allowed_contacts)"
+        for a, b in self.check_override:
+            allowed.pop(cm.key(a, b), None)
+        nb = len(cm.names)
+        every = [(cm.names[i], cm.names[j]) for i in range(nb) for j in range(i + 1, nb)]
+        checked = tuple(p for p in every if p not in allowed)
+        return replace(
+            cm, allowed=allowed, checked=checked, never=tuple(p for p in cm.never if p in checked)
+        )
+
     @cached_property
     def collision_model(self) -> Any:
         """The cell's :class:`~cloudtraj.geometry.collision.CollisionModel`, built once.
 
         Bodies: links 1..n that have geometry, then the tool. Obstacles: the machines, then
-        the robot's base. Pairs: every body vs every machine; every body but link 1 vs the
-        base; the tool vs the robot's links 1..n-2 (not the wrist and flange it sits on).
+        the robot's base. Pairs: every body vs every machine, then every pair of the robot's
+        own bodies (base, links, tool) that :attr:`contacts` checks: the base as an
+        obstacle, the others as self pairs (every pair but the adjacent ones and those
+        always in contact, unless the cell file says otherwise).
+
+        Distances are to the true surfaces of sampled primitives and meshes: each pair's
+        point distance is lowered by the sampling's covering radii (``pair_inflation``,
+        from :attr:`link_covering`, ``Tool.covering`` and ``Machine.covering``), so a
+        clearance is a lower bound of the true surface distance, at most the inflation
+        below it; clouds loaded from scan files are their own surface and add nothing.
         """
         from cloudtraj.geometry.collision import CollisionModel
 
@@ -358,23 +480,26 @@ class Workcell:
             (self.robot.link_names[k], clouds[k]) if k <= n else (self.tool.name, self.tool.cloud)
             for k in frames
         ]
-        tool_idx = len(bodies) - 1 if frames and frames[-1] == n + 1 else None
+        index = {name: b for b, (name, _) in enumerate(bodies)}
         obstacles = [(m.name, m.cloud) for m in self.machines]
+        base = self.robot.link_names[0]
         base_idx = None
         if clouds[0] is not None:
             base_idx = len(obstacles)
-            obstacles.append((self.robot.link_names[0], clouds[0].transform(self.base)))
+            obstacles.append((base, clouds[0].transform(self.base)))
+        checked = set(self.contacts.checked)
         pairs = []
-        for b in range(len(bodies)):
+        for b, (name, _) in enumerate(bodies):
             for o in range(len(self.machines)):
                 pairs.append((b, o))
-            if base_idx is not None and frames[b] > 1:
+            if base_idx is not None and (base, name) in checked:
                 pairs.append((b, base_idx))
-        self_pairs = []
-        if tool_idx is not None:
-            for b in range(tool_idx):
-                if frames[b] <= n - 2:
-                    self_pairs.append((tool_idx, b))
+        self_pairs = [(index[a], index[b]) for a, b in self.contacts.checked if a != base]
+        cover = self.link_covering
+        body_cover = [cover[k] if k <= n else self.tool.covering for k in frames]
+        obstacle_cover = [m.covering for m in self.machines]
+        if base_idx is not None:
+            obstacle_cover.append(cover[0])
         return CollisionModel(
             obstacles,
             bodies,
@@ -382,6 +507,8 @@ class Workcell:
             obstacle_pairs=pairs,
             margin=self.margin,
             resolution=self.resolution,
+            body_covering=body_cover,
+            obstacle_covering=obstacle_cover,
         )
 
     def body_poses(self, q: Any) -> Array:
@@ -443,20 +570,26 @@ def _resolve(folder: Path, name: str, file: str, field: str) -> Path:
     return p
 
 
-def _geometry(parts: Any, spacing: float, folder: Path, file: str, field: str) -> Any:
-    """Sample a list of PartSpec into one PointCloud in the owner's frame."""
+def _geometry(
+    parts: Any, spacing: float, folder: Path, file: str, field: str
+) -> tuple[Any, tuple[float, float]]:
+    """Sample a list of PartSpec into one PointCloud in the owner's frame, with its
+    covering (linear, planar), m: the largest over the parts (a scanned cloud: 0)."""
     from cloudtraj.geometry.pointcloud import PointCloud
 
     clouds = []
+    covers = [(0.0, 0.0)]
     for i, part in enumerate(parts):
         where = f"{field}[{i}]"
         if part.box is not None:
             P = pose_matrix(part.box.pose.xyz, part.box.pose.rpy_deg)
             clouds.append(PointCloud.box(part.box.size, spacing, P))
+            covers.append(PointCloud.box_covering(part.box.size, spacing))
         elif part.cylinder is not None:
             c = part.cylinder
             P = pose_matrix(c.pose.xyz, c.pose.rpy_deg)
             clouds.append(PointCloud.cylinder(c.radius, c.length, spacing, P, axis=c.axis))
+            covers.append(PointCloud.cylinder_covering(c.radius, c.length, spacing))
         else:
             fs = part.mesh if part.mesh is not None else part.cloud
             assert fs is not None  # guaranteed by the schema
@@ -475,4 +608,10 @@ def _geometry(parts: Any, spacing: float, folder: Path, file: str, field: str) -
             if fs.scale != 1.0:
                 cl = PointCloud(cl.points, source=str(path))
             clouds.append(cl)
-    return PointCloud.concatenate(clouds)
+            if part.mesh is not None:  # within `spacing` of a sample (PointCloud.from_mesh)
+                covers.append((spacing, 0.0))
+    return PointCloud.concatenate(clouds), _max_cover(covers)
+
+
+def _max_cover(covers: list[tuple[float, float]]) -> tuple[float, float]:
+    return (max(c[0] for c in covers), max(c[1] for c in covers))

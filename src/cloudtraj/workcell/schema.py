@@ -106,11 +106,18 @@ class StationSpec(_Strict):
 class CollisionSpec(_Strict):
     """``spacing``: of every sampled cloud, m. ``margin``: closer is a collision, m.
     ``resolution``: the distance-grid cell of the precise phase, m (default: the spacing);
-    finer gives tighter bounds (faster queries near contact) at more memory and build time."""
+    finer gives tighter bounds (faster queries near contact) at more memory and build time.
+    ``allowed_contacts`` / ``check_contacts``: overrides of the robot's allowed-contact
+    matrix, as pairs of body names ``[[lower_arm, forearm], ...]``."""
 
     spacing: float = Field(default=0.03, gt=0, le=0.5)
     margin: float = Field(default=0.02, ge=0, le=1.0)
     resolution: float | None = Field(default=None, gt=0, le=0.5)
+    #: pairs of the robot's own bodies (``robot.link_names`` and the tool's name) never
+    #: checked, on top of those derived (adjacent, always in contact; see workcell/acm.py)
+    allowed_contacts: list[tuple[str, str]] = []
+    #: pairs checked even if the derivation allows them
+    check_contacts: list[tuple[str, str]] = []
 
 
 class CellSpec(_Strict):
