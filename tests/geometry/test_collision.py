@@ -336,3 +336,146 @@ def test_motion_deltas_bound_the_displacement_from_the_reference() -> None:
         model.motion_deltas(ref, poses, pair_of + K)
     with pytest.raises(InputError, match="rows"):
         model.motion_deltas(ref, poses, pair_of[:2], rows=[0, N])
+
+
+# ------------------------------------------------------------- sampling accounted for
+def _surface_box(rng: np.random.Generator, size: np.ndarray, n: int) -> np.ndarray:
+    """n points uniform on the faces of a box centred at the origin (true surface)."""
+    a = rng.integers(0, 3, n)
+    P = rng.uniform(-0.5, 0.5, (n, 3)) * size
+    P[np.arange(n), a] = np.where(rng.random(n) < 0.5, -0.5, 0.5) * size[a]
+    return P
+
+
+@pytest.mark.parametrize("size", [(0.56, 0.30, 0.08), (0.7, 0.6, 0.1), (0.04, 0.26, 0.36)])
+def test_box_covering_radius_bounds_the_true_surface(size):
+    from scipy.spatial import cKDTree
+
+    s = np.asarray(size)
+    h = 0.03
+    lin, planar = PointCloud.box_covering(s, h)
+    assert lin == 0.0
+    rng = np.random.default_rng(0)
+    Y = _surface_box(rng, s, 60_000)
+    d = cKDTree(PointCloud.box(s, h).points).query(Y)[0]
+    assert d.max() <= planar
+    assert d.max() >= 0.9 * planar  # and not loose
+    assert planar <= h / np.sqrt(2) + 1e-9
+
+
+@pytest.mark.parametrize("rl", [(0.13, 0.06), (0.45, 0.28), (0.1, 0.04), (0.25, 0.44)])
+def test_cylinder_covering_radius_bounds_the_true_surface(rl):
+    from scipy.spatial import cKDTree
+
+    r, L = rl
+    h = 0.03
+    lin, planar = PointCloud.cylinder_covering(r, L, h)
+    rng = np.random.default_rng(1)
+    n = 60_000
+    phi = rng.uniform(0, 2 * np.pi, n)
+    z = rng.uniform(-L / 2, L / 2, n)
+    mantle = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    rho = r * np.sqrt(rng.random(n))
+    cap = np.column_stack([rho * np.cos(phi), rho * np.sin(phi), np.sign(z) * L / 2])
+    d = cKDTree(PointCloud.cylinder(r, L, h).points).query(np.vstack([mantle, cap]))[0]
+    assert d.max() <= lin + planar
+    assert d.max() >= 0.8 * planar
+    n_ang = max(8, np.ceil(2 * np.pi * r / h))
+    assert lin == pytest.approx(r * (1 - np.cos(np.pi / n_ang)), rel=1e-6, abs=1e-8)
+
+
+def _coal_distance(shape_a, Ta, shape_b, Tb) -> float:
+    import coal
+
+    req, res = coal.DistanceRequest(), coal.DistanceResult()
+    A = coal.Transform3s(Ta[:3, :3], Ta[:3, 3])
+    B = coal.Transform3s(Tb[:3, :3], Tb[:3, 3])
+    return max(float(coal.distance(shape_a, A, shape_b, B, req, res)), 0.0)
+
+
+def test_box_against_a_point_reports_a_lower_bound_of_the_true_distance():
+    """A sampled box (3 cm) and a point at a known distance from its true surface: every
+    clearance at or above the margin is <= the true distance and within the covering
+    radius of it; a point closer than the margin is always a collision."""
+    size = np.array([0.7, 0.6, 0.1])
+    h, margin = 0.03, 0.02
+    cover = PointCloud.box_covering(size, h)
+    model = CollisionModel(
+        [("box", PointCloud.box(size, h))], [("point", PointCloud(np.zeros((1, 3))))],
+        margin=margin, resolution=h, obstacle_covering=[cover],
+    )  # fmt: skip
+    plain = CollisionModel(
+        [("box", PointCloud.box(size, h))], [("point", PointCloud(np.zeros((1, 3))))],
+        margin=margin, resolution=h,
+    )  # fmt: skip
+    assert model.pair_inflation[0] == pytest.approx(np.hypot(margin, cover[1]) - margin)
+    rng = np.random.default_rng(4)
+    n = 3000
+    # above the top face (over cell centres, edges and corners too) and off the sides
+    X = rng.uniform(-0.5, 0.5, (n, 3)) * (size + 0.2)
+    X[: n // 2, 2] = size[2] / 2 + rng.uniform(0.0, 0.12, n // 2)
+    true = np.linalg.norm(np.maximum(np.abs(X) - size / 2, 0.0), axis=1)
+    keep = true > 0  # outside the solid
+    X, true = X[keep], true[keep]
+    T = np.tile(np.eye(4), (len(X), 1, 1, 1))
+    T[:, 0, :3, 3] = X
+    rep = model.check(T)
+    c = rep.clearance_m
+    assert np.all(rep.collision[true < margin])  # sound
+    free = ~rep.collision
+    assert free.sum() > 200 and (~free).sum() > 200
+    # a lower bound of the true distance where it is exact (below the exact band), and at
+    # most the kernel's tolerance above it beyond
+    exact = free & (c < model.exact_band)
+    assert exact.sum() > 100
+    assert np.all(c[exact] <= true[exact] + 1e-12)
+    assert np.all(c[free] <= true[free] + model.tolerance)
+    assert np.all(c >= np.minimum(true, model.max_distance) - cover[1] - 1e-9)  # and close
+    # the points alone overestimate it by up to the covering radius near the margin
+    raw = plain.check(T).clearance_m
+    assert np.any(raw[true < margin] >= margin)  # what the audit found
+    assert (raw - true).max() > 0.5 * cover[1]
+
+
+def test_sampled_shapes_never_closer_than_the_reported_clearance():
+    """Boxes and cylinders sampled at 3 cm, at random poses, against coal's exact
+    distances between the true shapes: verdicts sound, clearances lower bounds."""
+    import coal
+
+    h, margin = 0.03, 0.02
+    rng = np.random.default_rng(9)
+    box_a = np.array([0.4, 0.3, 0.2])
+    r, L = 0.12, 0.3
+    box_b = np.array([0.5, 0.25, 0.1])
+    model = CollisionModel(
+        [("B", PointCloud.box(box_b, h))],
+        [("A", PointCloud.box(box_a, h)), ("C", PointCloud.cylinder(r, L, h))],
+        margin=margin, resolution=h,
+        body_covering=[PointCloud.box_covering(box_a, h), PointCloud.cylinder_covering(r, L, h)],
+        obstacle_covering=[PointCloud.box_covering(box_b, h)],
+    )  # fmt: skip
+    shapes = [coal.Box(*box_a), coal.Cylinder(r, L)]
+    target = coal.Box(*box_b)
+    n = 400
+    poses = np.stack([[_pose(rng, -0.45, 0.45) for _ in range(2)] for _ in range(n)])
+    true = np.array(
+        [
+            min(_coal_distance(shapes[k], poses[i, k], target, np.eye(4)) for k in range(2))
+            for i in range(n)
+        ]
+    )
+    rep = model.check(poses)
+    assert np.all(rep.collision[true < margin])
+    free = ~rep.collision
+    assert free.sum() > 30 and (true < margin).sum() > 30
+    c = rep.clearance_m
+    exact = free & (c < model.exact_band)
+    assert exact.sum() > 10
+    assert np.all(c[exact] <= true[exact] + 1e-9)
+    assert np.all(c[free] <= true[free] + model.tolerance)
+    # and at most the sampling's covering (plus the kernel's tolerance) below it
+    cb = PointCloud.box_covering(box_b, h)
+    covers = [PointCloud.box_covering(box_a, h), PointCloud.cylinder_covering(r, L, h)]
+    worst = max(ca[0] + cb[0] + np.hypot(ca[1], cb[1]) for ca in covers)
+    cap = np.minimum(true, model.max_distance)
+    assert np.all(c >= cap - worst - 1e-9)

@@ -254,7 +254,7 @@ def test_near_clearances_are_lower_bounds(cell):
                 d = trees[model.obstacle_names.index(b)].query(world[i])[0].min()
             else:
                 d = cKDTree(world[model.body_names.index(b)]).query(world[i])[0].min()
-            swept = min(swept, d - ref.sw[k, model.pair_motion[p]])
+            swept = min(swept, d - model.pair_inflation[p] - ref.sw[k, model.pair_motion[p]])
         assert ref.low[k] <= swept + 1e-12, (k, ref.low[k], swept)
         if ref.low[k] > -np.inf:  # and close to them where they are exact
             assert swept >= model.margin
@@ -434,8 +434,9 @@ def test_search_collision_verdict_against_brute_force(cell):
                     Tb = poses[k, b]
                     W = (W - Tb[:3, 3]) @ Tb[:3, :3]
                     tree = body_trees[b]
-                dist = tree.query(W, distance_upper_bound=margin + sw[k, p] + 1e-9)[0].min()
-                ok &= bool(dist >= margin + sw[k, p])
+                need = margin + model.pair_inflation[p] + sw[k, p]  # sampling, then sweep
+                dist = tree.query(W, distance_upper_bound=need + 1e-9)[0].min()
+                ok &= bool(dist >= need)
         assert ok == (r["G"][i, 5] <= 0), i
     assert len(clear) >= 2 and len(contact) >= 1
     assert no == len(model.obstacle_names)
