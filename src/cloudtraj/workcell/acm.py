@@ -19,9 +19,15 @@ MoveIt also allows the pairs that are *never* in contact in the samples. That ru
 sound: a pair that comes close only in a corner of the joint space that the samples
 missed would never be checked. Here such pairs stay checked. They are reported
 (``never``: their boxes, grown by the margin and ``band``, never overlapped in a sample)
-but cost little, as the broad phase dismisses them (measured on the demo cell: the
-planner's evaluations per second within the noise of the machine; see the report of
-issue 13). Pairs of the base and a link are checked against the base as an obstacle.
+but cost nothing measurable, as the broad phase dismisses them (demo cell: 4 such pairs;
+the planner's evaluations per second, CPU time on a final GA population, 1,930-1,960/s
+with them and 1,890-1,960/s without). Pairs of the base and a link are checked against
+the base as an obstacle.
+
+Contact is judged as the collision model judges it: point distance below the margin
+plus the pair's inflation for sampling (``link_covering``, ``tool_covering``). Cost: about
+a second for 2,000 samples (the boxes of eq. 6.6 first, exact KD-tree distances only for
+pairs whose boxes overlap in enough samples, with early exits both ways).
 
 The cell file can override the result (``collision.allowed_contacts`` and
 ``collision.check_contacts``, see :class:`cloudtraj.workcell.cell.Workcell`).

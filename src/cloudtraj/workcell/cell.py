@@ -78,8 +78,10 @@ class CellCheck:
     """Collision of a batch of configurations.
 
     collision : (N,) bool
-    clearance_m : (N,) float, m — minimum distance between robot/tool and machines (and
-        between the tool and the robot's own links) over every checked pair.
+    clearance_m : (N,) float, m — minimum distance over every checked pair (robot and tool
+        vs machines and base, and the robot's own bodies against each other, see
+        :attr:`Workcell.contacts`), to the true surfaces of sampled shapes (a lower bound of
+        it where exact, see :attr:`Workcell.collision_model`).
     aabb_collision : (N,) bool — eq. 6.6 alone on the margin-grown boxes.
     pairs : list of N entries, each ``None`` or the names of the closest colliding pair.
     """
