@@ -244,7 +244,7 @@ def test_collision_model_pairs_are_the_documented_ones(cell):
     want |= {(b, "base") for b in bodies if b != names[1]}
     chain = [names[0], *bodies]
     # every pair of the robot's own bodies but the adjacent ones, the two always in contact
-    # and the cell file's override
+    # and the one the robot model allows
     allowed = {("lower_arm", "forearm"), ("wrist", "gripper"), ("forearm", "flange")}
     want |= {
         (chain[i], chain[j])
@@ -283,7 +283,7 @@ def test_allowed_contacts_derived_like_moveit(cell):
         assert reasons[(a, b)] == "adjacent"
     assert reasons[("lower_arm", "forearm")].startswith("always in contact")
     assert reasons[("wrist", "gripper")].startswith("always in contact")
-    assert reasons[("forearm", "flange")] == "cell file (collision.allowed_contacts)"
+    assert reasons[("forearm", "flange")].startswith("robot model")
     assert len(reasons) == 10
     # the "never" pairs stay checked
     assert cm.never and set(cm.never) <= set(cm.checked)
@@ -309,7 +309,7 @@ def test_allowed_contacts_derived_like_moveit(cell):
     args = (cell.robot, cell.link_clouds, "gripper", cell.tool.cloud, cell.margin)
     again = allowed_contacts(*args, seed=0, **kw)
     other = allowed_contacts(*args, seed=1, **kw)
-    derived = {k for k, v in reasons.items() if not v.startswith("cell file")}
+    derived = {k for k, v in reasons.items() if not v.startswith("robot model")}
     assert set(again.allowed) == derived == set(other.allowed)
     assert again.contact_fraction == allowed_contacts(*args, seed=0, **kw).contact_fraction
     assert model.n_bodies == 7
@@ -328,7 +328,7 @@ def test_upper_arm_folded_into_column_is_a_collision(cell, tmp_path, demo_yaml):
     data = dict(demo_yaml)
     data["collision"] = {
         **demo_yaml["collision"],
-        "allowed_contacts": [["forearm", "flange"], ["upper_arm", "column"]],
+        "allowed_contacts": [["upper_arm", "column"]],
     }
     c2 = Workcell.from_yaml(_write(tmp_path / "cell.yaml", data))
     assert ("column", "upper_arm") not in c2.collision_model.checked_pairs
@@ -339,8 +339,8 @@ def test_check_contacts_forces_a_pair_and_bad_names_are_refused(tmp_path, demo_y
     from cloudtraj.errors import InputError
 
     data = dict(demo_yaml)
-    data["collision"] = {**demo_yaml["collision"], "check_contacts": [["base", "column"]]}
-    data["collision"].pop("allowed_contacts")
+    forced = [["base", "column"], ["forearm", "flange"]]
+    data["collision"] = {**demo_yaml["collision"], "check_contacts": forced}
     path = _write(tmp_path / "cell.yaml", data)
     c = Workcell.from_yaml(path, validate=False)
     assert ("column", "base") in c.collision_model.checked_pairs
@@ -471,11 +471,7 @@ def _cell_dict(machine_geometry: list, machine_pose: dict | None = None) -> dict
             {"name": "M", "pose": machine_pose or {}, "geometry": machine_geometry},
         ],
         "stations": [{"name": "S", "tcp": {"xyz": [1.6, -0.8, 1.0], "rpy_deg": [0, 180, 0]}}],
-        "collision": {
-            "spacing": _SPACING,
-            "margin": 0.02,
-            "allowed_contacts": [["forearm", "flange"]],  # as in the demo cell
-        },
+        "collision": {"spacing": _SPACING, "margin": 0.02},
     }
 
 
@@ -566,7 +562,6 @@ def test_urdf_robot_cell_loads_with_mesh_link_clouds(ros_urdf, tmp_path):
     data = _cell_dict([{"box": {"size": _BOX["size"]}}], {"xyz": _BOX["xyz"]})
     data["robot"] = {"urdf": str(ros_urdf.resolve())}
     data["collision"]["spacing"] = 0.05
-    data["collision"].pop("allowed_contacts")  # the URDF's links are link_1..link_6
     path = _write(tmp_path / "urdf_cell.yaml", data)
     # The URDF carries no OPW parameters; the loader recognises the ortho-parallel chain
     # with its spherical wrist (forearm 1.392 m on the 185/2.8) and verifies the analytic IK.

@@ -27,6 +27,13 @@ from cloudtraj.robot.model import Robot
 
 Array = NDArray[np.float64]
 
+#: Pairs of the built-in IRB 6640's bodies never checked, with the reason: its forearm's
+#: end box fills the wrist's fork, so the flange disc comes within the margin of it
+#: whenever axis 5 tilts past about 75 degrees (31 % of the joint space, every station with
+#: the tool pointing down), an artefact of the simplified geometry that the real fork
+#: leaves open. (Data of the robot model, as an SRDF's disable_collisions.)
+IRB6640_ALLOWED_CONTACTS = (("forearm", "flange"),)
+
 
 def pose_matrix(xyz: Any, rpy_deg: Any = (0.0, 0.0, 0.0)) -> Array:
     """A (4, 4) pose from a translation (m) and fixed-axis roll, pitch, yaw (degrees)."""
@@ -122,6 +129,7 @@ class Workcell:
         resolution: float | None = None,
         allowed_contacts: Any = (),
         check_contacts: Any = (),
+        model_allowed_contacts: Any = (),
     ) -> None:
         self.name = name
         self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia)
@@ -136,6 +144,8 @@ class Workcell:
         #: the cell file's overrides of the allowed-contact matrix (see :attr:`contacts`)
         self.allowed_override = self._contact_names(allowed_contacts, "allowed_contacts")
         self.check_override = self._contact_names(check_contacts, "check_contacts")
+        #: pairs the robot model allows (:data:`IRB6640_ALLOWED_CONTACTS` for the built-in)
+        self.model_allowed = tuple((str(a), str(b)) for a, b in model_allowed_contacts)
         both = {tuple(sorted(p)) for p in self.allowed_override} & {
             tuple(sorted(p)) for p in self.check_override
         }
@@ -172,10 +182,12 @@ class Workcell:
         spec = load_yaml_model(CellSpec, path)
         sp = spec.collision.spacing
         r = spec.robot
+        model_allowed: tuple[tuple[str, str], ...] = ()
         if r.urdf is not None:
             robot = Robot.from_urdf(_resolve(folder, r.urdf, file, "robot.urdf"))
         elif r.model in (None, "irb6640", "irb6640-235"):
             robot = Robot.irb6640()
+            model_allowed = IRB6640_ALLOWED_CONTACTS
         else:
             robot = Robot.from_yaml(_resolve(folder, r.model, file, "robot.model"))
         t = spec.tool
@@ -225,6 +237,7 @@ class Workcell:
             resolution=spec.collision.resolution,
             allowed_contacts=spec.collision.allowed_contacts,
             check_contacts=spec.collision.check_contacts,
+            model_allowed_contacts=model_allowed,
         )
         if validate:
             cell.validate(file)
@@ -428,7 +441,9 @@ class Workcell:
     def contacts(self) -> Any:
         """The robot's allowed-contact matrix (a :class:`~cloudtraj.workcell.acm.ContactMatrix`),
         derived once per cell by :func:`~cloudtraj.workcell.acm.allowed_contacts` (2,000
-        configurations, seed 0) and then overridden by the cell file:
+        configurations, seed 0), with the robot model's own allowed pairs
+        (:data:`IRB6640_ALLOWED_CONTACTS` for the built-in robot), then overridden by the
+        cell file:
         ``collision.allowed_contacts`` pairs are not checked, ``collision.check_contacts``
         pairs are checked even if adjacent or always in contact."""
         from dataclasses import replace
@@ -446,6 +461,9 @@ class Workcell:
             tool_covering=self.tool.covering,
         )
         allowed = dict(cm.allowed)
+        for a, b in self.model_allowed:
+            if a in cm.names and b in cm.names:
+                allowed[cm.key(a, b)] = "robot model (its simplified shapes overlap there)"
         for a, b in self.allowed_override:
             allowed[cm.key(a, b)] = "cell file (collision.allowed_contacts)"
         for a, b in self.check_override:

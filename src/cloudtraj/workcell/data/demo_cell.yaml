@@ -64,7 +64,3 @@ stations:
 collision:
   spacing: 0.03
   margin: 0.02
-  # The forearm's end box fills the wrist's fork, so the flange disc comes within the
-  # margin of it whenever axis 5 tilts past about 75 degrees (31 % of the joint space, every
-  # station): an artefact of the simplified geometry, which the real fork leaves open.
-  allowed_contacts: [[forearm, flange]]
