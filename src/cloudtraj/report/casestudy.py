@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import base64
-import html
 import json
 import logging
 from collections.abc import Callable
@@ -60,7 +59,7 @@ def table_rows(study: CaseStudy) -> list[dict[str, Any]]:
                 "case": LABEL[prof],
                 "profile": prof,
                 "alpha": a,
-                "jerk_e3": r.jerk_integral / 1e3,
+                "jerk_rad2_s5": r.jerk_integral,
                 "execution_time_s": r.execution_time_s,
                 "via_points": fmt_via(r.via_points_xyz),
                 "min_clearance_m": r.min_clearance_m,
@@ -71,16 +70,37 @@ def table_rows(study: CaseStudy) -> list[dict[str, Any]]:
     return rows
 
 
+#: Header of the results table: one unit per column, stated in the header.
+TABLE_HEADER = (
+    "Case",
+    "α",
+    "Jerk Σ∫q⃛² dt (rad²/s⁵)",
+    "Execution time (s)",
+    "Optimal via-points (wrist centre, m)",
+    "Min clearance (m)",
+    "Collision-free",
+    "Feasible",
+)
+
+
+def fmt_jerk(value: float) -> str:
+    """The jerk integral in rad²/s⁵, as the table prints it (3 decimals)."""
+    return f"{value:.3f}"
+
+
+def _cell(text: str) -> str:
+    """Text safe in a Markdown table cell: '|' escaped, no line breaks."""
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
 def markdown_table(rows: list[dict[str, Any]]) -> str:
-    head = (
-        "| Case | α | Jerk ×10³ (rad²/s⁵) | Execution time (s) | Optimal via-points "
-        "(wrist centre, m) | Min clearance (m) | Collision-free | Feasible |"
-    )
-    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    """The results table (Tables 6.2/6.3) as a GitHub-style Markdown table."""
+    lines = ["| " + " | ".join(TABLE_HEADER) + " |", "|" + "---|" * len(TABLE_HEADER)]
     for r in rows:
         a = "-" if r["alpha"] is None else f"{r['alpha']:.2f}"
         lines.append(
-            f"| {r['case']} | {a} | {r['jerk_e3']:.4f} | {r['execution_time_s']:.3f} | "
+            f"| {_cell(r['case'])} | {a} | {fmt_jerk(r['jerk_rad2_s5'])} | "
+            f"{r['execution_time_s']:.3f} | "
             f"{r['via_points']} | {r['min_clearance_m']:.4f} | "
             f"{'yes' if r['collision_free'] else 'no'} | {'yes' if r['feasible'] else 'no'} |"
         )
@@ -155,16 +175,74 @@ def comparisons(study: CaseStudy, alpha: float = 0.5) -> list[tuple[str, str]]:
     return out
 
 
+#: Colours of the machines (muted, one each, cycling), of the paths (saturated) and of the
+#: robot and its tool (orange, which no path and no machine uses).
+MACHINE_COLORS = ("#9e9e9e", "#c9b27c", "#8fb3c9", "#c99a9a", "#9dc49d", "#b7a3cc")
+PATH_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "#000080", "#006400")
+ROBOT_COLOR = "#ff7f0e"
+TOOL_COLOR = "#b35806"
+
+
+def machine_color(k: int) -> str:
+    """The colour of the k-th machine of a cell."""
+    return MACHINE_COLORS[k % len(MACHINE_COLORS)]
+
+
 def scene_clouds(cell: Any, q: np.ndarray) -> list[tuple[str, np.ndarray, str]]:
     """Machines, the robot's base and links and the tool at configuration q, in the cell frame."""
-    out = [(m.name, m.cloud.points, "0.55") for m in cell.machines]
+    out = [(m.name, m.cloud.points, machine_color(k)) for k, m in enumerate(cell.machines)]
     F = cell.robot.link_frames(q, cell.base)
     robot = [cl.transform(F[k]).points for k, cl in enumerate(cell.link_clouds) if cl is not None]
     if robot:
-        out.append(("robot", np.concatenate(robot), "tab:orange"))
+        out.append(("robot", np.concatenate(robot), ROBOT_COLOR))
     if cell.tool.cloud is not None:
-        out.append((cell.tool.name, cell.tool.cloud.transform(F[-1]).points, "tab:purple"))
+        out.append((cell.tool.name, cell.tool.cloud.transform(F[-1]).points, TOOL_COLOR))
     return out
+
+
+def closest_approach(cell: Any, res: Any, dt: float = 0.05) -> tuple[float, float, np.ndarray]:
+    """The closest approach of the robot and tool to the machines along a plan.
+
+    Brute force on the drawn clouds with a KD-tree of the machine points: every ``dt`` s
+    with every 8th robot/tool point, then every ``dt / 5`` s within ``dt`` of the closest
+    frame with all of them. Each query only looks below the best distance so far (plus
+    a margin for the coarse pass), which keeps it fast.
+
+    Returns
+    -------
+    t : float, s
+    distance : float, m
+        Between the two closest points of the sampled clouds.
+    points : (2, 3) float, m, cell frame
+        The robot/tool point and the machine point.
+    """
+    from scipy.spatial import cKDTree
+
+    machines = np.concatenate([m.cloud.points for m in cell.machines])
+    tree = cKDTree(machines)
+    n_machines = len(cell.machines)
+    T = float(res.trajectory.duration)
+
+    def moving(q: np.ndarray) -> np.ndarray:
+        # scene_clouds lists the machines first, then the robot and the tool
+        return np.concatenate([p for _, p, _ in scene_clouds(cell, q)[n_machines:]])
+
+    def scan(times: np.ndarray, step: int, slack: float, best: float) -> tuple[float, float, Any]:
+        out: tuple[float, float, Any] = (best, 0.0, None)
+        for tk, qk in zip(times, res.trajectory.sample(times).q, strict=True):
+            pts = moving(qk)[::step]
+            bound = out[0] + slack
+            d, idx = tree.query(pts, distance_upper_bound=bound if np.isfinite(bound) else np.inf)
+            j = int(np.argmin(d))
+            if d[j] < out[0] or out[2] is None and np.isfinite(d[j]):
+                out = (float(d[j]), float(tk), np.stack([pts[j], machines[idx[j]]]))
+        return out
+
+    coarse = scan(np.linspace(0.0, T, max(2, int(np.ceil(T / dt)) + 1)), 8, 0.0, np.inf)
+    t0 = coarse[1]
+    fine = scan(np.clip(np.linspace(t0 - dt, t0 + dt, 11), 0.0, T), 1, 0.1, coarse[0])
+    d, t, pts = fine if fine[2] is not None else coarse
+    return t, d, pts
 
 
 def lead_path(cell: Any, res: Any, dt: float = 0.02) -> np.ndarray:
@@ -192,9 +270,9 @@ def plan_figures(
     figures.jerk_profiles(out / files["jerk"], cases, title="Jerk per joint")
     q0 = named[0][1].trajectory.sample(np.array([0.0])).q[0]
     clouds = scene_clouds(cell, q0)
-    palette = ["tab:blue", "tab:red", "tab:green", "tab:orange", "tab:brown", "tab:pink"]
     paths = [
-        (label, lead_path(cell, r), palette[i % len(palette)]) for i, (label, r) in enumerate(named)
+        (label, lead_path(cell, r), PATH_COLORS[i % len(PATH_COLORS)])
+        for i, (label, r) in enumerate(named)
     ]
     vias = [
         (
@@ -214,26 +292,38 @@ def plan_figures(
             view=view,
             title=f"Point-cloud map ({'top' if view == 'top' else 'isometric'} view)",
         )
-    best = named[-1][1]
-    T = float(best.trajectory.duration)
-    tt = np.linspace(0, T, 41)
-    qq = best.trajectory.sample(tt).q
     bodies = []
     for k, cl in enumerate(cell.link_clouds):
         if cl is not None and k > 0:
-            bodies.append((cell.robot.link_names[k], cl.points, "orange"))
+            bodies.append((cell.robot.link_names[k], cl.points, ROBOT_COLOR))
     if cell.tool.cloud is not None:
-        bodies.append((cell.tool.name, cell.tool.cloud.points, "purple"))
-    poses = cell.body_poses(qq)
-    static = [(m.name, m.cloud.points, "gray") for m in cell.machines]
+        bodies.append((cell.tool.name, cell.tool.cloud.points, TOOL_COLOR))
+    plans = []
+    for label, r in named:
+        T = float(r.trajectory.duration)
+        tt = np.linspace(0, T, 31 if len(named) > 1 else 41)
+        _, dist, pts = closest_approach(cell, r)
+        plans.append(
+            {
+                "name": label,
+                "poses": cell.body_poses(r.trajectory.sample(tt).q),
+                "times": tt,
+                "closest": {"distance": dist, "points": pts},
+            }
+        )
+    static = [(m.name, m.cloud.points, machine_color(k)) for k, m in enumerate(cell.machines)]
     if cell.link_clouds[0] is not None:
-        static.append(("robot base", cell.link_clouds[0].transform(cell.base).points, "orange"))
+        static.append(("robot base", cell.link_clouds[0].transform(cell.base).points, ROBOT_COLOR))
+    marks = [("stations (planned TCP)", name, st.tcp[:3, 3]) for name, st in cell.stations.items()]
+    focus = np.vstack([cell.base[:3, 3]] + [st.tcp[:3, 3] for st in cell.stations.values()])
     files["viewer"] = f"{prefix}viewer.html"
     write_viewer(
         out / files["viewer"],
         clouds=static,
         trajectories=[(label, p, c) for label, p, c in paths],
-        animation={"bodies": bodies, "poses": poses, "times": tt},
+        animation={"bodies": bodies, "plans": plans, "active": len(plans) - 1},
+        marks=marks,
+        camera_focus=focus,
         title=f"cloudtraj: {cell.name}",
     )
     return files
@@ -321,9 +411,11 @@ def run_case_study(
     )
     if front.front is not None and len(front.front):
         files["pareto"] = "pareto_front.png"
+        # The front is recomputed over the candidates and the feasible alpha plans.
         marked = [
             (f"α={a}", cases[("bspline", a)].execution_time_s, cases[("bspline", a)].jerk_integral)
             for a in ALPHAS
+            if cases[("bspline", a)].feasible
         ]
         figures.pareto_front(
             out / files["pareto"],
@@ -347,9 +439,9 @@ def write_report(
         f"# cloudtraj case study: {cell.name}",
         "",
         "The chapter's M1 → M2 transfer (section 6.4) on the built-in cell, a reconstruction "
-        "of the chapter's cell (not its measured data). Jerk is Σ_j ∫ q⃛_j² dt; the via-points "
-        "are wrist-centre positions in the robot base frame. Every plan was checked at 1 ms "
-        "sampling with the precise collision phase.",
+        "of the chapter's cell (not its measured data). Jerk is Σ_j ∫ q⃛_j² dt in rad²/s⁵; "
+        "the via-points are wrist-centre positions in the robot base frame. Every plan was "
+        "checked at 1 ms sampling with the precise collision phase.",
         "",
         f"Run: {'--quick' if quick else 'full'}.",
         "",
@@ -362,7 +454,7 @@ def write_report(
         "| Comparison | Ours |",
         "|---|---|",
     ]
-    md += [f"| {k} | {v} |" for k, v in study.comparisons]
+    md += [f"| {_cell(k)} | {_cell(v)} |" for k, v in study.comparisons]
     md += ["", "## Figures", ""]
     caps = {
         "jerk": "Jerk profiles (Fig. 6.4/6.7)",
@@ -375,48 +467,42 @@ def write_report(
         if key in files:
             md += [f"### {cap}", "", f"![{cap}]({files[key]})", ""]
     md += [f"Interactive 3-D viewer: [{files['viewer']}]({files['viewer']})", ""]
-    atomic_write_text(out / "report.md", "\n".join(md))
-    # HTML with the PNGs embedded
-    body = []
-    for line in md:
-        if line.startswith("!["):
-            name = line[line.rindex("(") + 1 : -1]
-            data = base64.b64encode((out / name).read_bytes()).decode()
-            body.append(
-                f'<img alt="{html.escape(name)}" src="data:image/png;base64,{data}" '
-                'style="max-width:100%">'
-            )
-        elif line.startswith("|"):
-            body.append(line)
-        elif line.startswith("#"):
-            lvl = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{lvl}>{html.escape(line[lvl:].strip())}</h{lvl}>")
-        elif line.startswith("Interactive"):
-            body.append(f'<p><a href="{files["viewer"]}">Interactive 3-D viewer</a></p>')
-        elif line:
-            body.append(f"<p>{html.escape(line)}</p>")
-    out_html, table = [], []
-    for b in body + [""]:
-        if b.startswith("|"):
-            table.append(b)
-            continue
-        if table:
-            cells = [
-                [c.strip() for c in r.strip("|").split("|")]
-                for r in table
-                if not set(r) <= set("|- ")
-            ]
-            t = "<table border=1 cellspacing=0 cellpadding=4>"
-            t += "<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells[0]) + "</tr>"
-            for r in cells[1:]:
-                t += "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>"
-            out_html.append(t + "</table>")
-            table = []
-        out_html.append(b)
-    page = (
-        "<!DOCTYPE html><html><head><meta charset='utf-8'><title>cloudtraj case study</title>"
-        "</head><body style='font-family:sans-serif;max-width:1100px;margin:auto'>"
-        + "\n".join(out_html)
-        + "</body></html>"
+    text = "\n".join(md)
+    atomic_write_text(out / "report.md", text)
+    atomic_write_text(out / "report.html", render_html(text, out))
+
+
+_CSS = """
+body { font-family: sans-serif; max-width: 1200px; margin: auto; padding: 0 1em; }
+table { border-collapse: collapse; margin: 1em 0; }
+th, td { border: 1px solid #999; padding: 4px 8px; vertical-align: top; }
+th { background: #eee; }
+td { overflow-wrap: break-word; }
+img { max-width: 100%; }
+"""
+
+
+def render_html(markdown: str, base: Path) -> str:
+    """report.md as a self-contained HTML page (markdown-it-py, tables on).
+
+    Local PNG images are embedded as ``data:`` URIs read from ``base``; raw HTML in the
+    Markdown is escaped (``html=False``).
+    """
+    from markdown_it import MarkdownIt
+
+    md = MarkdownIt("commonmark", {"html": False}).enable("table")
+    tokens = md.parse(markdown)
+    for tok in tokens:
+        for child in tok.children or ():
+            if child.type == "image":
+                src = str(child.attrs.get("src", ""))
+                f = base / src
+                if src.endswith(".png") and f.is_file():
+                    data = base64.b64encode(f.read_bytes()).decode()
+                    child.attrs["src"] = f"data:image/png;base64,{data}"
+    body = md.renderer.render(tokens, md.options, {})
+    return (
+        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'>"
+        "<title>cloudtraj case study</title>"
+        f"<style>{_CSS}</style></head><body>\n{body}</body></html>\n"
     )
-    atomic_write_text(out / "report.html", page)

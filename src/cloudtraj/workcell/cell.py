@@ -33,6 +33,9 @@ Array = NDArray[np.float64]
 #: the tool pointing down), an artefact of the simplified geometry that the real fork
 #: leaves open. (Data of the robot model, as an SRDF's disable_collisions.)
 IRB6640_ALLOWED_CONTACTS = (("forearm", "flange"),)
+#: The allowed pairs of known robot models, by ``Robot.name`` (the built-in model and copies
+#: of its file).
+MODEL_ALLOWED_CONTACTS = {"ABB IRB 6640-235/2.55": IRB6640_ALLOWED_CONTACTS}
 
 
 def pose_matrix(xyz: Any, rpy_deg: Any = (0.0, 0.0, 0.0)) -> Array:
@@ -105,7 +108,8 @@ class Workcell:
     Attributes
     ----------
     name : str
-    robot : Robot — carries the tool's mass as its payload.
+    robot : Robot — carries the tool's mass as its payload, and gravity turned into its
+        base frame (wall and ceiling mounts).
     base : (4, 4) float — the robot base in the cell frame.
     tool : Tool
     machines : list of Machine
@@ -129,11 +133,16 @@ class Workcell:
         resolution: float | None = None,
         allowed_contacts: Any = (),
         check_contacts: Any = (),
-        model_allowed_contacts: Any = (),
+        model_allowed_contacts: Any = None,
     ) -> None:
+        from cloudtraj.robot.dynamics import gravity_in_base
+
         self.name = name
-        self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia)
         self.base = np.asarray(base, dtype=np.float64)
+        # gravity points down the cell's z; the robot's dynamics take it in its base frame
+        self.robot = robot.with_payload(tool.mass, tool.com, tool.inertia).with_gravity(
+            gravity_in_base(self.base)
+        )
         self.tool = tool
         self.machines = machines
         self.stations = stations
@@ -144,7 +153,9 @@ class Workcell:
         #: the cell file's overrides of the allowed-contact matrix (see :attr:`contacts`)
         self.allowed_override = self._contact_names(allowed_contacts, "allowed_contacts")
         self.check_override = self._contact_names(check_contacts, "check_contacts")
-        #: pairs the robot model allows (:data:`IRB6640_ALLOWED_CONTACTS` for the built-in)
+        #: pairs the robot model allows (default: :data:`MODEL_ALLOWED_CONTACTS` by name)
+        if model_allowed_contacts is None:
+            model_allowed_contacts = MODEL_ALLOWED_CONTACTS.get(robot.name, ())
         self.model_allowed = tuple((str(a), str(b)) for a, b in model_allowed_contacts)
         both = {tuple(sorted(p)) for p in self.allowed_override} & {
             tuple(sorted(p)) for p in self.check_override
@@ -182,12 +193,10 @@ class Workcell:
         spec = load_yaml_model(CellSpec, path)
         sp = spec.collision.spacing
         r = spec.robot
-        model_allowed: tuple[tuple[str, str], ...] = ()
         if r.urdf is not None:
             robot = Robot.from_urdf(_resolve(folder, r.urdf, file, "robot.urdf"))
         elif r.model in (None, "irb6640", "irb6640-235"):
             robot = Robot.irb6640()
-            model_allowed = IRB6640_ALLOWED_CONTACTS
         else:
             robot = Robot.from_yaml(_resolve(folder, r.model, file, "robot.model"))
         t = spec.tool
@@ -237,7 +246,6 @@ class Workcell:
             resolution=spec.collision.resolution,
             allowed_contacts=spec.collision.allowed_contacts,
             check_contacts=spec.collision.check_contacts,
-            model_allowed_contacts=model_allowed,
         )
         if validate:
             cell.validate(file)
@@ -442,8 +450,8 @@ class Workcell:
         """The robot's allowed-contact matrix (a :class:`~cloudtraj.workcell.acm.ContactMatrix`),
         derived once per cell by :func:`~cloudtraj.workcell.acm.allowed_contacts` (2,000
         configurations, seed 0), with the robot model's own allowed pairs
-        (:data:`IRB6640_ALLOWED_CONTACTS` for the built-in robot), then overridden by the
-        cell file:
+        (:data:`MODEL_ALLOWED_CONTACTS`: the IRB 6640's forearm and flange), then
+        overridden by the cell file:
         ``collision.allowed_contacts`` pairs are not checked, ``collision.check_contacts``
         pairs are checked even if adjacent or always in contact."""
         from dataclasses import replace
