@@ -255,7 +255,7 @@ def test_near_clearances_are_lower_bounds(cell):
                 d = trees[model.obstacle_names.index(b)].query(world[i])[0].min()
             else:
                 d = cKDTree(world[model.body_names.index(b)]).query(world[i])[0].min()
-            swept = min(swept, d - ref.sw[k, model.pair_motion[p]])
+            swept = min(swept, d - model.pair_inflation[p] - ref.sw[k, model.pair_motion[p]])
         assert ref.low[k] <= swept + 1e-12, (k, ref.low[k], swept)
         if ref.low[k] > -np.inf:  # and close to them where they are exact
             assert swept >= model.margin
@@ -392,7 +392,8 @@ def test_anchor_sweeps_against_a_loop():
 
 
 def _brute_clearances(cell, poses):
-    """Per configuration and checked pair, the exact point distance (K, P) by KD-trees."""
+    """Per configuration and checked pair, the exact point distance less the pair's
+    inflation for sampling (K, P) by KD-trees."""
     from scipy.spatial import cKDTree
 
     model = cell.collision_model
@@ -415,7 +416,7 @@ def _brute_clearances(cell, poses):
                 Tb = poses[k, b]
                 W = (W - Tb[:3, 3]) @ Tb[:3, :3]
                 tree = body_trees[b]
-            out[k, p] = tree.query(W)[0].min()
+            out[k, p] = tree.query(W)[0].min() - model.pair_inflation[p]
     return out
 
 
@@ -465,7 +466,8 @@ def test_search_collision_verdict_against_brute_force(cell):
 def test_collision_verdict_belongs_to_the_path(cell, profile):
     """A candidate and the same path traversed 2x faster or slower (every interval scaled)
     get the same collision verdict and clearance: samples sit at fractions of the motion."""
-    fr, to = ("M2", "M3") if profile == "quintic" else ("M1", "M2")
+    # M3 -> M4: the clear straight line since clearances count the sampling (M2 -> M3 was)
+    fr, to = ("M3", "M4") if profile == "quintic" else ("M1", "M2")
     P = _m1_m2_problem(cell, profile, 4, (0.05, 40.0), start=fr, goal=to)
     P.cheap_first = False  # the limits depend on the speed; the collision must not
     X = P.seeds()
@@ -482,12 +484,13 @@ def test_collision_verdict_belongs_to_the_path(cell, profile):
 
 
 def test_fast_clear_line_is_called_clear(cell):
-    """M2 -> M3's straight joint-space line is clear by 26.5 mm (margin 20 mm). At the
-    default path step, neighbouring samples move more than that slack near M3: without
+    """M3 -> M4's straight joint-space line is clear by 27 mm (margin 20 mm; M2 -> M3's,
+    26.5 mm before clearances counted the sampling, is 9.8 mm now). At the
+    default path step, neighbouring samples move more than that slack near M4: without
     refinement the line is not proven clear; with it, the motion around those samples is
     subdivided and the line is called clear, in 1 s as in 10 s (the old time-step rule
     charged the fast line for its speed). Brute force on a dense sampling confirms it."""
-    P = _m1_m2_problem(cell, "quintic", 0, (0.05, 40.0), start="M2", goal="M3")
+    P = _m1_m2_problem(cell, "quintic", 0, (0.05, 40.0), start="M3", goal="M4")
     P.cheap_first = False  # 1 s is beyond the velocity limits: test the collision alone
     X = np.array([[1.0], [10.0]])
     P.refine_levels = 0
