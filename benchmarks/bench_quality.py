@@ -532,9 +532,18 @@ def summary(rows: list[Row], a1: list[Row], seeds: dict[str, Any] | None) -> Non
         )
     if seeds:
         worst = max(max(o / best - 1 for o in objs) for best, objs, _ in seeds.values())
+        n_seeds = max(len(objs) for _, objs, _ in seeds.values())
+        from_long = sum(min(longs) <= min(objs) for _, objs, longs in seeds.values())
+        caveat = (
+            "; with one seed and the best known not from a long run this is trivially met"
+            if n_seeds == 1 and from_long == 0
+            else ""
+        )
         say(
-            f"seeds within 1 % of the best known objective on all 4 pairs: "
-            f"{'met' if worst <= 0.01 else 'MISSED'} (worst {100 * worst:+.2f} %)"
+            f"seeds within 1 % of the best known objective on all {len(seeds)} pairs: "
+            f"{'met' if worst <= 0.01 else 'MISSED'} (worst {100 * worst:+.2f} % over "
+            f"{n_seeds} seed(s); best known from a long run on {from_long} of {len(seeds)} "
+            f"pairs{caveat})"
         )
 
 
