@@ -152,6 +152,12 @@ def test_bad_input(cell):
         plan(cell, "M1", "M2", profile="cubic", options=FAST)
     with pytest.raises(InputError, match="alpha must lie in"):
         plan(cell, "M1", "M2", alpha=1.5, options=FAST)
+    with pytest.raises(InputError, match="alpha must lie in"):
+        plan(cell, "M1", "M2", alpha=float("nan"), options=FAST)
+    with pytest.raises(InputError, match="the goal is the start"):
+        plan(cell, "M1", "M1", options=FAST)
+    with pytest.raises(InputError, match="dt"):
+        PlanOptions(dt=float("nan"))
     with pytest.raises(NoPlanError, match="outside the joint position bounds"):
         plan(cell, np.full(6, 9.0), "M2", options=FAST)
 

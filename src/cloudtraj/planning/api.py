@@ -180,6 +180,12 @@ def plan(
     n_via_for(profile, n_via)
     q0, s_name = _endpoint(cell, start, "start")
     q1, g_name = _endpoint(cell, goal, "goal")
+    if np.array_equal(q0, q1):
+        raise InputError(
+            f"the goal is the start ({g_name}): a transfer needs two different configurations",
+            field="goal",
+            value=goal if isinstance(goal, str) else None,
+        )
     ends = cell.check(np.stack([q0, q1]))
     for k, (role, name) in enumerate((("start", s_name), ("goal", g_name))):
         if ends.collision[k]:
