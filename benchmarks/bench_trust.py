@@ -120,7 +120,7 @@ def main() -> int:
     near = "none within margin + 5 cm" if not np.isfinite(gap) else f"{gap * 1e3:.4f} mm"
     print(f"worst clearance - margin    {near}   (reference, feasible plans)")
     print(
-        "worst limit ratio           " + ", ".join(f"{k} {v:.6f}" for k, v in sorted(worst.items()))
+        "worst limit ratio           " + ", ".join(f"{k} {v:.9f}" for k, v in sorted(worst.items()))
     )
     print(f"worst end TCP error         {end_err:.2e} m")
     print(f"time                        {wall:.1f} s ({wall / max(len(cases), 1):.2f} s a plan)")
