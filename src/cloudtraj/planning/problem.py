@@ -556,14 +556,22 @@ class PlanProblem:
         g = frac + (margin - cmin) / 0.05
         return cmin, np.where(frac > 0, np.maximum(g, 1e-3), g)
 
-    def _check(self, poses: Array, rows: NDArray[np.int64], sweep: Array) -> Any:
+    def _check(
+        self,
+        poses: Array,
+        rows: NDArray[np.int64],
+        sweep: Array | None,
+        at_least: float | Array | None = None,
+    ) -> Any:
         """The search's question to the kernel: is each row at least the margin plus its
-        per-motion ``sweep`` clear?"""
-        return self.cell.collision_model.check(
+        per-motion ``sweep`` clear? (``at_least``: as in ``CollisionModel.check``, default
+        the margin.)"""
+        model = self.cell.collision_model
+        return model.check(
             poses,
             self.precise,
             exact=False,
-            at_least=self.cell.collision_model.margin,
+            at_least=model.margin if at_least is None else at_least,
             sweep=sweep,
             validate=False,
             exact_boxes=False,
@@ -578,11 +586,7 @@ class PlanProblem:
 
         The clearance is exact where it is below ``margin + reach`` (reach (len(rows),),
         m, >= 0), and at least that elsewhere; for a contact it is only an upper bound."""
-        model = self.cell.collision_model
-        rep = model.check(
-            poses, self.precise, exact=False, at_least=model.margin + reach,
-            validate=False, exact_boxes=False, rows=rows,
-        )  # fmt: skip
+        rep = self._check(poses, rows, None, self.cell.collision_model.margin + reach)
         return np.asarray(rep.collision), np.asarray(rep.clearance_m)
 
     MAX_SPLIT = 8  # most pieces one interval is cut into at one level of refinement
