@@ -98,7 +98,11 @@ def test_reference_clearance_is_the_brute_force_minimum(demo):
     q = np.stack([demo.station_q(s) for s in demo.stations])
     W = ref.body_poses(q)
     best = np.full(len(q), np.inf)
-    for a, b, is_body in ref.pairs:
+    # the library lowers each pair's point distance by its sampling inflation (sound for
+    # the true surfaces of sampled primitives); the reference checks the raw points
+    infl = demo.collision_model.pair_inflation
+    lib_best = np.full(len(q), np.inf)
+    for p, (a, b, is_body) in enumerate(ref.pairs):
         pa = ref.bodies[a][1].pts
         for k in range(len(q)):
             wa = pa @ W[a][k, :3, :3].T + W[a][k, :3, 3]
@@ -107,15 +111,18 @@ def test_reference_clearance_is_the_brute_force_minimum(demo):
                 wb = pb @ W[b][k, :3, :3].T + W[b][k, :3, 3]
             else:
                 wb = ref.obstacles[b].pts
-            best[k] = min(best[k], cKDTree(wb).query(wa)[0].min())
+            d = cKDTree(wb).query(wa)[0].min()
+            best[k] = min(best[k], d)
+            lib_best[k] = min(lib_best[k], d - infl[p])
     for k in range(len(q)):
         d, _, _ = ref.clearance(q[[k]])
         want = best[k] if best[k] < ref.margin + ref_mod.NEAR else np.inf
         assert d == pytest.approx(want, abs=1e-12)
     # and the library agrees where it is exact (within margin + its tolerance)
     lib = demo.check(q).clearance_m
-    close = best < demo.margin + demo.collision_model.tolerance
-    np.testing.assert_allclose(lib[close], best[close], atol=1e-9)
+    close = lib_best < demo.margin + demo.collision_model.tolerance
+    assert close.any()
+    np.testing.assert_allclose(lib[close], lib_best[close], atol=1e-9)
 
 
 def test_reference_flags_a_colliding_and_a_too_fast_trajectory(demo):
