@@ -484,9 +484,10 @@ class PlanProblem:
         **The verdict belongs to the path, not the clock.** The samples are placed by path
         progress (their count from the path's joint displacement, :meth:`path_counts`),
         and a sample that fails only because its sweep exceeds its slack above the margin
-        is not a contact: the motion around it is subdivided (:meth:`_refine`) until every
-        pair's displacement to the neighbouring samples fits in its slack, up to
-        ``refine_levels`` halvings. A sample whose pair is closer than the margin even
+        is not a contact: the motion around it is cut (:meth:`_refine`) into as many pieces
+        as its slack needs for the steps to fit (at most ``MAX_SPLIT`` a side, for
+        ``refine_levels`` levels; a sample still open then counts as a contact, so the rule
+        is conservative). A sample whose pair is closer than the margin even
         without the sweep is a contact and is not refined. So the verdict of a candidate
         and of the same path traversed at any other speed are the same, and a path is
         called clear only if it is clear, chord by chord, at samples whose steps its
