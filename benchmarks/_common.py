@@ -19,14 +19,18 @@ def one_core() -> None:
         os.environ.setdefault(var, "1")
 
 
-def best_of(fn: Callable[[], object], repeat: int = 5) -> float:
-    """Best wall time of ``repeat`` calls, in s (after one warm-up call)."""
+def best_of(
+    fn: Callable[[], object], repeat: int = 5, clock: Callable[[], float] = time.perf_counter
+) -> float:
+    """Best time of ``repeat`` calls, in s (after one warm-up call), by ``clock``: wall
+    time by default; ``time.process_time`` gives a one-thread kernel's one-core time even
+    on a shared machine."""
     fn()
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
 
 

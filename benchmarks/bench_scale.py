@@ -34,7 +34,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import one_core  # noqa: E402
+from _common import best_of, one_core  # noqa: E402
 
 one_core()
 
@@ -101,13 +101,7 @@ def kdtree_target_init(self, pts, h, pad):  # type: ignore[no-untyped-def]
 def cpu_best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
     """Least CPU time (s) of ``repeat`` calls after a warm-up: the kernel runs on one
     thread, so this is its one-core time even on a shared machine."""
-    fn()
-    best = float("inf")
-    for _ in range(repeat):
-        c0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - c0)
-    return best
+    return best_of(fn, repeat, clock=time.process_time)
 
 
 def cell_file(folder: Path, spacing: float) -> Path:
