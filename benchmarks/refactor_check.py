@@ -100,16 +100,11 @@ def dump(out: str) -> None:
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    if a.shape != b.shape or a.dtype.kind != b.dtype.kind:
+    """Equal by bits (floats compared as their bytes, so NaN equals NaN and -0 is not 0)."""
+    if a.shape != b.shape or a.dtype != b.dtype:
         return False
     if a.dtype.kind == "f":
-        return bool(
-            np.array_equal(a.view(np.uint8), b.view(np.uint8))
-            or (
-                np.array_equal(np.isnan(a), np.isnan(b))
-                and np.array_equal(a[~np.isnan(a)], b[~np.isnan(b)])
-            )
-        )
+        return a.tobytes() == b.tobytes()
     return bool(np.array_equal(a, b))
 
 
