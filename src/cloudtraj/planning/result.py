@@ -12,16 +12,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj._io import atomic_write_text
+from cloudtraj.status import Status
 
 Array = NDArray[np.float64]
 
 
-class PlanStatus(enum.StrEnum):
-    """How a plan ended."""
-
-    FEASIBLE = "feasible"
-    INFEASIBLE = "infeasible"
-    INTERRUPTED = "interrupted"
+PlanStatus = Status  # the name of round 1; one vocabulary now (cloudtraj.status)
 
 
 def _clean(x: Any) -> Any:
