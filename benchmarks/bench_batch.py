@@ -26,6 +26,7 @@ def main() -> None:
     a = ap.parse_args()
 
     from cloudtraj import batch
+    from cloudtraj.status import Status
 
     opts = (
         {"pop_size": 16, "generations": 4, "refine_iterations": 0}
@@ -84,7 +85,8 @@ def main() -> None:
         print(
             "statuses: "
             + ", ".join(
-                f"{s} {sum(r.status == s for r in par)}" for s in ("ok", "infeasible", "failed")
+                f"{s.value} {sum(r.status is s for r in par)}"
+                for s in (Status.FEASIBLE, Status.INFEASIBLE, Status.FAILED)
             )
         )
 

@@ -14,7 +14,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -28,6 +28,9 @@ from cloudtraj._limits import (
     MAX_VIA,
     MIN_DT,
 )
+
+if TYPE_CHECKING:
+    from cloudtraj.batch import JobResult, Progress
 
 PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
 
@@ -777,6 +780,31 @@ def retime(
     _run(body)
 
 
+def main_batch(
+    jobs_path: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: Progress | None = None,
+    *,
+    allow_outside: bool = False,
+) -> list[JobResult]:
+    """Plan a jobs file into ``out`` (``cloudtraj batch``).
+
+    ``scheduler``: the address of a running Dask scheduler; otherwise a local cluster of
+    ``workers`` processes (default: one per CPU); ``workers=0`` plans serially in-process.
+    ``allow_outside``: see :func:`cloudtraj.batch.load_jobs`. A failed job is a result
+    (status FAILED or NO_PLAN, with the reason); the command exits 1 when there is any.
+    """
+    from cloudtraj.batch import load_jobs, local_client, plan_many
+
+    jobs = load_jobs(jobs_path, allow_outside=allow_outside)
+    if workers == 0 and not scheduler:
+        return plan_many(jobs, out=out, progress=progress)
+    with local_client(workers, scheduler=scheduler) as client:
+        return plan_many(jobs, client=client, out=out, progress=progress)
+
+
 @app.command()
 def batch(
     jobs: Annotated[
@@ -791,25 +819,34 @@ def batch(
 ) -> None:
     """Run many plans on a Dask cluster (local by default) and write a summary.
 
-    Exits 1 when any job failed (each failure is printed), 0 otherwise (infeasible plans
-    are results, not failures).
+    Exits 1 when any job failed or had nothing to plan (each is printed), 130 when
+    interrupted (the summary lists the jobs not planned; a rerun plans them), 0 otherwise
+    (infeasible plans are results, not failures).
 
     Example: [bold]cloudtraj batch jobs.yaml --out batch_out --workers 2[/]
     """
     console = _console()
 
     def body() -> None:
-        from cloudtraj.batch import main_batch
+        from rich.markup import escape
+
+        from cloudtraj.status import Status
 
         _int_in("--workers", workers, 0, MAX_PROCESSES)
         _check_out_dir(out)
         results = main_batch(
             jobs, out, scheduler=scheduler, workers=workers, allow_outside=allow_outside
         )
-        bad = [r for r in results if getattr(r, "status", "") == "failed"]
+        bad = [r for r in results if r.status in (Status.FAILED, Status.NO_PLAN)]
         for r in bad:
-            console.print(f"  FAILED {r.name}: {r.reason}", soft_wrap=True)
-        console.print(f"{len(results)} jobs, {len(bad)} failed; wrote {out}/summary.md")
+            # a reason may hold brackets (field paths, "[bug at ...]"): never markup
+            console.print(
+                escape(f"  {r.status.value.upper()} {r.name}: {r.reason}"), soft_wrap=True
+            )
+        console.print(escape(f"{len(results)} jobs, {len(bad)} failed; wrote {out}/summary.md"))
+        stopped = sum(r.status is Status.INTERRUPTED for r in results)
+        if stopped:
+            _fail(130, f"interrupted; {stopped} of {len(results)} jobs not finished")
         if bad:
             _fail(1, f"{len(bad)} of {len(results)} jobs failed (listed above)")
 
