@@ -2,104 +2,20 @@
 
 from __future__ import annotations
 
-import os
 import re
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from cloudtraj._joint_csv import FloatArray, PathLike, check_tq
 from cloudtraj.errors import InputError
 
-FloatArray = NDArray[np.float64]
-PathLike = str | os.PathLike[str]
+__all__ = ["FloatArray", "PathLike", "RAPID_MAX_IDENT", "resample", "step_grid"]
 
 #: Longest identifier RAPID accepts.
 RAPID_MAX_IDENT = 32
 _RAPID_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
-
-
-def _vector(value: Any, name: str) -> FloatArray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array of shape (K,)") from exc
-    if arr.ndim != 1:
-        raise InputError(f"{name} must have shape (K,), got {arr.shape}")
-    return arr
-
-
-def _matrix(value: Any, name: str, k: int, n: int | None) -> FloatArray:
-    want = f"({k}, {'n' if n is None else n})"
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array of shape {want}") from exc
-    if arr.ndim != 2 or arr.shape[0] != k or (n is not None and arr.shape[1] != n):
-        raise InputError(f"{name} must have shape {want} (K from t), got {arr.shape}")
-    if arr.shape[1] == 0:
-        raise InputError(f"{name} must have at least one joint column, got {arr.shape}")
-    return arr
-
-
-def _finite(arr: FloatArray, name: str) -> None:
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0])
-        where = f"[{idx[0]}]" if len(idx) == 1 else f"[{idx[0]}, {idx[1]}]"
-        raise InputError(f"{name} contains NaN or inf at {name}{where}")
-
-
-def _check_tq(
-    t: Any,
-    q: Any,
-    blocks: Sequence[tuple[str, Any]] = (),
-    *,
-    n: int | None = None,
-    min_points: int = 1,
-) -> tuple[FloatArray, FloatArray, list[FloatArray | None]]:
-    """Validate ``t`` (K,) strictly increasing, ``q`` (K, n) and optional (K, n) blocks."""
-    tt = _vector(t, "t")
-    if tt.shape[0] < min_points:
-        raise InputError(f"t needs at least {min_points} sample(s), got {tt.shape[0]}")
-    _finite(tt, "t")
-    steps = np.diff(tt)
-    if np.any(steps <= 0):
-        k = int(np.argmax(steps <= 0)) + 1
-        raise InputError(
-            f"t must be strictly increasing: t[{k}] = {float(tt[k])!r} <= "
-            f"t[{k - 1}] = {float(tt[k - 1])!r}"
-        )
-    qq = _matrix(q, "q", tt.shape[0], n)
-    _finite(qq, "q")
-    out: list[FloatArray | None] = []
-    for name, value in blocks:
-        if value is None:
-            out.append(None)
-            continue
-        arr = _matrix(value, name, tt.shape[0], qq.shape[1])
-        _finite(arr, name)
-        out.append(arr)
-    return tt, qq, out
-
-
-def _joint_names(value: Any, n: int, *, required: bool) -> list[str] | None:
-    if value is None:
-        if required:
-            raise InputError(f"joint_names is required ({n} names)")
-        return None
-    if isinstance(value, str) or not isinstance(value, Sequence):
-        raise InputError(f"joint_names must be a list of {n} str", value=value)
-    names = list(value)
-    if len(names) != n or not all(isinstance(x, str) and x for x in names):
-        raise InputError(f"joint_names must hold {n} non-empty str (one per joint)", value=value)
-    if len(set(names)) != n:
-        raise InputError("joint_names must be unique", value=value)
-    bad = [x for x in names if any(c in x for c in ",\n\r")]
-    if bad:
-        raise InputError("joint names must not contain ',' or line breaks", value=bad[0])
-    return names
 
 
 def _rapid_ident(value: Any, name: str) -> str:
@@ -115,6 +31,15 @@ def _rapid_ident(value: Any, name: str) -> str:
             value=value,
         )
     return value
+
+
+def step_grid(t0: float, t1: float, dt: float) -> FloatArray:
+    """Times (M,) s from ``t0`` at step ``dt`` (s), the last one at ``t1`` exactly
+    (``M = ceil((t1 - t0) / dt) + 1``, the last step shorter when it does not divide)."""
+    m = int(np.ceil((t1 - t0) / dt - 1e-9))
+    tn = np.minimum(t0 + dt * np.arange(m + 1), t1)
+    tn[-1] = t1
+    return tn
 
 
 def resample(
@@ -149,12 +74,10 @@ def resample(
     """
     from scipy.interpolate import BPoly, make_interp_spline
 
-    tt, qq, (vd, vdd) = _check_tq(t, q, [("qd", qd), ("qdd", qdd)], min_points=2)
+    tt, qq, (vd, vdd) = check_tq(t, q, [("qd", qd), ("qdd", qdd)], min_points=2)
     if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
         raise InputError("dt must be a positive number of seconds", value=dt)
-    m = int(np.ceil((tt[-1] - tt[0]) / dt - 1e-9))
-    tn = np.minimum(tt[0] + dt * np.arange(m + 1), tt[-1])
-    tn[-1] = tt[-1]
+    tn = step_grid(float(tt[0]), float(tt[-1]), dt)
     if vd is not None and vdd is not None:
         out = np.empty((tn.shape[0], qq.shape[1]))
         for j in range(qq.shape[1]):

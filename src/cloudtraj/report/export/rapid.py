@@ -30,14 +30,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cloudtraj._io import atomic_write_text
+from cloudtraj._joint_csv import FloatArray, PathLike, check_tq
 from cloudtraj.errors import InputError
-from cloudtraj.report.export._common import (
-    RAPID_MAX_IDENT,
-    FloatArray,
-    PathLike,
-    _check_tq,
-    _rapid_ident,
-)
+from cloudtraj.report.export._common import RAPID_MAX_IDENT, _rapid_ident
 
 __all__ = [
     "RapidOptions",
@@ -319,7 +314,7 @@ def reduce_targets(
     (M,) int
         Sorted sample indices, the first and the last included.
     """
-    tt, qq, _ = _check_tq(t, q, min_points=2)
+    tt, qq, _ = check_tq(t, q, min_points=2)
     if not _positive(tol):
         raise InputError("tol must be a positive number of radians", value=tol)
     k = tt.shape[0]
@@ -632,7 +627,7 @@ def to_rapid_cycle(
                 value=name,
             )
         names.append(name.lower())
-        tt, qq, _ = _check_tq(leg.t, leg.q, n=6, min_points=2)
+        tt, qq, _ = check_tq(leg.t, leg.q, n=6, min_points=2)
         checked.append((name, tt, qq))
     tool_name = "tool0"
     load_name = None

@@ -10,8 +10,8 @@ from collections.abc import Sequence
 from numpy.typing import ArrayLike
 
 from cloudtraj._io import atomic_write_text
+from cloudtraj._joint_csv import PathLike, check_joint_names, check_tq
 from cloudtraj.errors import InputError
-from cloudtraj.report.export._common import PathLike, _check_tq, _joint_names
 
 __all__ = ["to_ros_yaml"]
 
@@ -66,8 +66,8 @@ def to_ros_yaml(
     """
     import yaml
 
-    tt, qq, (vd, vdd) = _check_tq(t, q, [("qd", qd), ("qdd", qdd)])
-    names = _joint_names(joint_names, qq.shape[1], required=True)
+    tt, qq, (vd, vdd) = check_tq(t, q, [("qd", qd), ("qdd", qdd)])
+    names = check_joint_names(joint_names, qq.shape[1], required=True)
     if tt[0] < 0:
         raise InputError(f"t must be >= 0 (time from start), got t[0] = {float(tt[0])!r}")
     if not isinstance(frame_id, str):
