@@ -25,6 +25,7 @@ from scipy.optimize import minimize
 from cloudtraj._validate import as_float_array
 from cloudtraj.errors import InputError, NoPlanError
 from cloudtraj.trajectory.bspline import QuinticBSpline
+from cloudtraj.trajectory.retime import Fallback
 
 __all__ = ["retime_bspline", "RetimeInfo", "RetimedBSpline", "feasible_scale"]
 
@@ -59,10 +60,10 @@ class RetimeInfo:
         SLSQP reported success.
     message : str
         SLSQP message.
-    fallback : str
-        ``"none"`` (optimizer result used as is), ``"scaled"`` (optimizer result scaled up
-        to exact feasibility), ``"initial"`` (the feasible initial guess was better) or
-        ``"slowed"`` (slowed down until the user constraint held).
+    fallback : Fallback
+        ``NONE`` (optimizer result used as is), ``SCALED`` (optimizer result scaled up
+        to exact feasibility), ``INITIAL`` (the feasible initial guess was better) or
+        ``SLOWED`` (slowed down until the user constraint held).
     """
 
     objective: float
@@ -74,7 +75,7 @@ class RetimeInfo:
     evaluations: int
     converged: bool
     message: str
-    fallback: str
+    fallback: Fallback
 
 
 class RetimedBSpline(QuinticBSpline):
@@ -301,25 +302,25 @@ def retime_bspline(
         return bool(np.all(g <= 1e-9))
 
     w_opt = np.exp(np.asarray(res.x, dtype=np.float64))
-    fallback = "none"
+    fallback = Fallback.NONE
     if not np.all(np.isfinite(w_opt)):
-        w_opt, fallback = w_init, "initial"
+        w_opt, fallback = w_init, Fallback.INITIAL
     else:
         w_fix = _scale_to_feasible(q, w_opt, lim, only_up=True)
         if not np.array_equal(w_fix, w_opt):
-            fallback = "scaled"
+            fallback = Fallback.SCALED
         w_opt = w_fix
     if (
-        fallback != "initial"
+        fallback is not Fallback.INITIAL
         and user_ok(w_init)
         and (total(w_init)[0] < total(w_opt)[0] or not user_ok(w_opt))
     ):
-        w_opt, fallback = w_init, "initial"
+        w_opt, fallback = w_init, Fallback.INITIAL
     if not user_ok(w_opt):
         for i in range(1, 62):
             w_try = w_opt * 1.05**i
             if user_ok(w_try):
-                w_opt, fallback = w_try, "slowed"
+                w_opt, fallback = w_try, Fallback.SLOWED
                 break
         else:
             raise NoPlanError("retime: the constraint callback is violated even 20x slower")

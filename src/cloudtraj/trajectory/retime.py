@@ -34,6 +34,7 @@ How
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -100,6 +101,17 @@ def _jerk_gram() -> FloatArray:
 _G = _jerk_gram()
 
 
+class Fallback(enum.StrEnum):
+    """What :func:`retime` did to the optimizer's result: ``NONE`` (used as is), ``SCALED``
+    (stretched to exact feasibility), ``INITIAL`` (the feasible warm start was better) or
+    ``SLOWED`` (stretched until the torque limits or the user constraint held)."""
+
+    NONE = "none"
+    SCALED = "scaled"
+    INITIAL = "initial"
+    SLOWED = "slowed"
+
+
 @dataclass(frozen=True)
 class RetimeInfo:
     """What :func:`retime` did.
@@ -134,10 +146,10 @@ class RetimeInfo:
         SLSQP reported success (True for double-s).
     message : str
         SLSQP's message.
-    fallback : str
-        ``"none"``, ``"scaled"`` (stretched to exact feasibility), ``"initial"`` (the
-        warm start was better) or ``"slowed"`` (stretched until the torque limits or the
-        user constraint held).
+    fallback : Fallback
+        ``NONE``, ``SCALED`` (stretched to exact feasibility), ``INITIAL`` (the warm start
+        was better) or ``SLOWED`` (stretched until the torque limits or the user
+        constraint held); a StrEnum, equal to "none", "scaled", "initial", "slowed".
     """
 
     objective: float
@@ -154,7 +166,7 @@ class RetimeInfo:
     evaluations: int
     converged: bool
     message: str
-    fallback: str
+    fallback: Fallback
 
 
 class RetimedTrajectory(PiecewisePolynomial):
@@ -594,7 +606,7 @@ def retime(
         return _finish(
             traj, q, lim, a, np.array([T]), np.array([0.0, T]), np.zeros((2, n)),
             np.zeros((2, n)), np.array([T]), "double-s", 1, 0, 0, True, "exact",
-            "none" if lam == 1.0 else "scaled", robot, constraint,
+            Fallback.NONE if lam == 1.0 else Fallback.SCALED, robot, constraint,
         )  # fmt: skip
 
     prob = _Hermite(q, lim, P, int(samples), a)
@@ -648,19 +660,19 @@ def retime(
         options={"maxiter": int(max_iter), "ftol": float(tol)},
     )
     z = np.asarray(res.x, dtype=np.float64)
-    fallback = "none"
+    fallback = Fallback.NONE
     init_pp = prob.to_pp(z0)
     if not np.all(np.isfinite(z)):
-        traj, z, fallback = init_pp, z0, "initial"
+        traj, z, fallback = init_pp, z0, Fallback.INITIAL
     else:
         raw = prob.to_pp(z)
         if D is not None:  # the equality holds to SLSQP's tolerance: make it exact
             raw = time_scaled(raw, D / float(raw.duration))
         traj, lam = _make_feasible(raw, lim, only_up=True)
         if lam != 1.0:
-            fallback = "scaled"
+            fallback = Fallback.SCALED
         if _objective(traj, a, D) > _objective(init_pp, a, D):
-            traj, z, fallback = init_pp, z0, "initial"
+            traj, z, fallback = init_pp, z0, Fallback.INITIAL
     lam_tot = float(traj.duration) / float(prob.to_pp(z).duration)
     st = prob.states(z)[:: prob.P]
     Tint = np.exp(z[:k]) * lam_tot
@@ -743,7 +755,7 @@ def _finish(
     nev: int,
     conv: bool,
     msg: str,
-    fallback: str,
+    fallback: Fallback,
     robot: Robot | None,
     constraint: Callable[[PiecewisePolynomial], ArrayLike] | None,
 ) -> RetimedTrajectory:
@@ -790,7 +802,7 @@ def _finish(
                 break
         lam = hi
         traj = time_scaled(traj, lam)
-        fallback = "slowed"
+        fallback = Fallback.SLOWED
     J = float(np.sum(traj.jerk_integral()))
     n = q.shape[1]
     tt = n * float(traj.duration)
