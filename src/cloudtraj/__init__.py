@@ -22,7 +22,8 @@ _EXPORTS: dict[str, str] = {
     "PiecewisePolynomial": "cloudtraj.trajectory.piecewise",
     "retime": "cloudtraj.trajectory.retime",
     "plan": "cloudtraj.planning.api",
-    "PlanOptions": "cloudtraj.planning.api",
+    "PlanOptions": "cloudtraj.planning.request",
+    "PlanRequest": "cloudtraj.planning.request",
     "PlanResult": "cloudtraj.planning.result",
     "plan_many": "cloudtraj.batch",
     "CloudtrajError": "cloudtraj.errors",
@@ -39,6 +40,7 @@ __all__ = [
     "NoPlanError",
     "PiecewisePolynomial",
     "PlanOptions",
+    "PlanRequest",
     "PlanResult",
     "PointCloud",
     "Quintic",
@@ -64,7 +66,8 @@ if TYPE_CHECKING:  # pragma: no cover
         UnreachableError,
     )
     from cloudtraj.geometry.pointcloud import PointCloud
-    from cloudtraj.planning.api import PlanOptions, plan
+    from cloudtraj.planning.api import plan
+    from cloudtraj.planning.request import PlanOptions, PlanRequest
     from cloudtraj.planning.result import PlanResult
     from cloudtraj.robot.model import Robot
     from cloudtraj.trajectory.bspline import QuinticBSpline

@@ -176,42 +176,46 @@ def test_a_nan_duration_is_infeasible(cell, motion):
     assert "non-finite duration: nan" in ver.summary()
 
 
-def _result(**over):
+def _result(cell, traj, **over):
+    """A FEASIBLE result with the given figures (the others plausible)."""
+    from cloudtraj.planning.request import PlanRequest
+    from cloudtraj.planning.result import PlanMetrics, PlanVerification, SearchInfo
+
     base = dict(
-        status=PlanStatus.FEASIBLE,
-        message="feasible",
-        profile="quintic",
-        alpha=0.5,
-        start="A",
-        goal="B",
         execution_time_s=2.0,
         jerk_integral=1.0,
         objective=3.5,
-        via_points_xyz=np.zeros((0, 3)),
-        via_points_q=np.zeros((0, 6)),
         segment_times_s=np.array([2.0]),
+        via_points_q=np.zeros((0, 6)),
+        via_points_xyz=np.zeros((0, 3)),
+        tcp_path_length_m=1.0,
+        min_clearance_m=0.1,
         velocity_ratio=np.full(6, 0.5),
         acceleration_ratio=np.full(6, 0.5),
         torque_ratio=np.full(6, 0.5),
-        min_clearance_m=0.1,
-        collision_free=True,
-        feasible=True,
-        tcp_path_length_m=1.0,
-        evaluations=10,
-        wall_time_s=0.1,
-        seed=0,
     )
     base.update(over)
-    return PlanResult(**base)
+    request = PlanRequest(cell, "M1", "M2", profile="quintic")
+    return PlanResult(
+        request,
+        PlanStatus.FEASIBLE,
+        "feasible",
+        traj,
+        PlanMetrics(**base),
+        PlanVerification(feasible=True, collision_free=True),
+        SearchInfo(evaluations=10, generations=1, wall_time_s=0.1),
+    )
 
 
-def test_plan_result_fails_closed_on_non_finite_figures():
-    assert _result().feasible and _result().status == PlanStatus.FEASIBLE
-    r = _result(torque_ratio=np.array([0.5, np.nan, 0.5, 0.5, 0.5, 0.5]))
+def test_plan_result_fails_closed_on_non_finite_figures(cell, motion):
+    traj = motion[0]
+    assert _result(cell, traj).feasible and _result(cell, traj).status == PlanStatus.FEASIBLE
+    r = _result(cell, traj, torque_ratio=np.array([0.5, np.nan, 0.5, 0.5, 0.5, 0.5]))
     assert not r.feasible and r.status == PlanStatus.INFEASIBLE
     assert r.violations == ["non-finite torque_ratio (NaN or inf)"]
+    assert not r.verification.feasible
     assert r.to_dict()["feasible"] is False and r.to_dict()["status"] == "infeasible"
-    r = _result(objective=float("inf"), min_clearance_m=float("nan"))
+    r = _result(cell, traj, objective=float("inf"), min_clearance_m=float("nan"))
     assert not r.feasible and "non-finite objective" in r.message
     assert "non-finite min_clearance_m" in r.message
 

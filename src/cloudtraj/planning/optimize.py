@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,9 +23,11 @@ log = logging.getLogger(__name__)
 Progress = Callable[[int, int, float, bool], None]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Search:
-    """What a search found. ``x`` (n_var,) best candidate; ``front`` (M, n_var) for Pareto."""
+    """What a search found: ``x`` (n_var,) the best candidate; ``front`` (M, n_var) the
+    Pareto front's candidates (with ``pareto``, else None); ``generations`` run;
+    ``interrupted`` when Ctrl-C stopped it (``dataclasses.replace`` records a later stop)."""
 
     x: Array
     front: Array | None
@@ -34,7 +36,8 @@ class Search:
 
 
 def _violation(G: Array) -> Array:
-    return np.maximum(G, 0.0).sum(axis=-1)
+    """Total constraint violation per candidate: G (..., n_constr) -> (...)."""
+    return cast(Array, np.maximum(G, 0.0).sum(axis=-1))
 
 
 def better(F: Array, G: Array) -> int:
@@ -78,8 +81,14 @@ def genetic_search(
     seed: int,
     pareto: bool = False,
     progress: Progress | None = None,
+    seeds: Array | None = None,
 ) -> Search:
-    """Run the GA (or NSGA-II when ``pareto``) with an ask/tell loop; Ctrl-C stops it early."""
+    """Run the GA (or NSGA-II when ``pareto``) with an ask/tell loop; Ctrl-C stops it early.
+
+    The first population holds ``seeds`` (k, n_var) (clipped to the bounds; a warm start,
+    e.g. a simpler profile's plan), then the problem's own structured
+    :meth:`~PlanProblem.seeds`, then uniform random candidates, ``pop_size`` in all.
+    """
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.algorithms.soo.nonconvex.ga import GA
     from pymoo.core.population import Population
@@ -90,8 +99,11 @@ def genetic_search(
     # from a known point as well as from random ones.
     rng = np.random.default_rng(seed)
     X0 = rng.uniform(problem.xl, problem.xu, (pop_size, problem.n_var))
-    seeds = problem.seeds()[:pop_size]
-    X0[: len(seeds)] = seeds
+    start = problem.seeds()
+    if seeds is not None:
+        start = np.vstack([np.clip(seeds, problem.xl, problem.xu), start])
+    start = start[:pop_size]
+    X0[: len(start)] = start
     sampling = Population.new("X", X0)
     algo = (NSGA2 if pareto else GA)(
         pop_size=pop_size, sampling=sampling, eliminate_duplicates=True

@@ -207,7 +207,6 @@ class PlanProblem:
         self.n_var = self.xl.size
         self.n_constr = len(CONSTRAINTS)
         self.evaluations = 0
-        self.extra_seeds = np.zeros((0, self.n_var))
         self._shared: Any = None
         self._near: _Near | None = None  # the last near candidate's samples and clearances
 
@@ -719,10 +718,11 @@ class PlanProblem:
         return cs, frac, c_min
 
     def seeds(self) -> Array:
-        """Structured starting candidates (k, n_var): ``extra_seeds`` first, then the
-        straight joint-space line, and detours with its via-points lifted by 0.2-0.6 m and
-        pulled 0.3-0.6 m towards the robot's axis, each at the line's timing and 1.5 times it
-        (in joint space, the detours' via-points are their IK solutions where reachable)."""
+        """Structured starting candidates (k, n_var): the straight joint-space line, and
+        detours with its via-points lifted by 0.2-0.6 m and pulled 0.3-0.6 m towards the
+        robot's axis, each at the line's timing and 1.5 times it (in joint space, the
+        detours' via-points are their IK solutions where reachable). A warm start's
+        candidates go to :func:`~cloudtraj.planning.optimize.genetic_search` as ``seeds``."""
         base = self.x0()
         if not self.p:
             return np.stack([base, np.clip(base * 1.5, self.xl, self.xu)])
@@ -749,7 +749,7 @@ class PlanProblem:
                 v = q[0]
             for scale in (1.0, 1.5):
                 out.append(np.concatenate([v.ravel(), w[0] * scale]))
-        return np.clip(np.vstack([self.extra_seeds, np.stack(out)]), self.xl, self.xu)
+        return np.clip(np.stack(out), self.xl, self.xu)
 
     def seed_from_path(self, traj: PiecewisePolynomial) -> Array:
         """A candidate (n_var,) whose via-points lie on a given (unbatched) trajectory's path
