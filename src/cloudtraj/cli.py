@@ -2,7 +2,8 @@
 
 Exit codes: 0 success; 1 no feasible plan, or a batch with a failed job (the reason is
 printed); 2 bad input (one line naming the file and the field, or the argument; nothing is
-written); 130 interrupted (Ctrl-C).
+written); 130 interrupted (Ctrl-C). A plan's :class:`~cloudtraj.status.Status` maps to its
+code in :data:`EXIT_CODES`.
 
 Every argument is checked before any work starts (``--out`` included); the bounds below
 keep a mistyped number from turning into hours of search or gigabytes of memory.
@@ -28,11 +29,24 @@ from cloudtraj._limits import (
     MAX_VIA,
     MIN_DT,
 )
+from cloudtraj.status import Status
 
 if TYPE_CHECKING:
     from cloudtraj.batch import JobResult, Progress
 
 PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
+
+#: The exit code of each status: 0 done, 1 no feasible plan or a failure, 130 Ctrl-C.
+EXIT_CODES: dict[Status, int] = {
+    Status.FEASIBLE: 0,
+    Status.SKIPPED: 0,
+    Status.INFEASIBLE: 1,
+    Status.NO_PLAN: 1,
+    Status.FAILED: 1,
+    Status.INTERRUPTED: 130,
+}
+#: Bad input (an argument or a file's field): nothing is done.
+EXIT_BAD_INPUT = 2
 
 app = typer.Typer(
     add_completion=False,
@@ -108,19 +122,22 @@ def _run(fn: Any) -> Any:
     except (typer.Exit, typer.Abort):
         raise
     except KeyboardInterrupt:
-        _fail(130, "interrupted")
+        _fail(EXIT_CODES[Status.INTERRUPTED], "interrupted")
     except InputError as exc:
-        _fail(2, str(exc))
+        _fail(EXIT_BAD_INPUT, str(exc))
     except NoPlanError as exc:
-        _fail(1, f"no plan: {exc}")
+        _fail(EXIT_CODES[Status.NO_PLAN], f"no plan: {exc}")
     except CloudtrajError as exc:
-        _fail(1, str(exc))
+        _fail(EXIT_CODES[Status.FAILED], str(exc))
     except OSError as exc:
-        _fail(2, f"{exc.filename or ''}: {exc.strerror or exc}")
+        _fail(EXIT_BAD_INPUT, f"{exc.filename or ''}: {exc.strerror or exc}")
     except Exception as exc:  # noqa: BLE001 - a bug: one line, not a traceback
         if os.environ.get("CLOUDTRAJ_DEBUG"):
             raise
-        _fail(1, f"internal error {type(exc).__name__}: {exc} (CLOUDTRAJ_DEBUG=1 shows where)")
+        _fail(
+            EXIT_CODES[Status.FAILED],
+            f"internal error {type(exc).__name__}: {exc} (CLOUDTRAJ_DEBUG=1 shows where)",
+        )
 
 
 def _cell(path: str, allow_outside: bool = False, no_cache: bool = False) -> Any:
@@ -406,8 +423,8 @@ def plan_cmd(
             f"{res.status.value}: time {res.execution_time_s:.3f} s, jerk "
             f"{res.jerk_integral:.4g}, clearance {res.min_clearance_m:.4f} m; wrote {out}"
         )
-        if not res.feasible:
-            _fail(1, res.message)
+        if EXIT_CODES[res.status]:
+            _fail(EXIT_CODES[res.status], res.message)
 
     _run(body)
 
@@ -525,9 +542,10 @@ def export(
 ) -> None:
     """Export a plan as an ABB RAPID module, a ROS JointTrajectory (YAML) or a CSV.
 
-    RAPID: the trajectory is resampled at 1 ms and reduced to the fewest joint targets
-    it needs so that joint-linear motion stays within --tol-deg; each MoveAbsJ carries
-    the planned time (\\T).
+    The outputs are sampled from the plan's exact polynomial (plan.json); a plan saved
+    without one is read from its trajectory.csv. RAPID: the trajectory is sampled at 1 ms
+    and reduced to the fewest joint targets it needs so that joint-linear motion stays
+    within --tol-deg; each MoveAbsJ carries the planned time (\\T).
 
     Example: [bold]cloudtraj export plan_out/plan.json --format rapid --module Cell1
     --tol-deg 0.1[/]
@@ -538,7 +556,6 @@ def export(
         import re
 
         from cloudtraj.errors import InputError
-        from cloudtraj.planning.result import read_plan_files
         from cloudtraj.report import export as ex
 
         if format not in ("rapid", "ros", "csv"):
@@ -548,15 +565,15 @@ def export(
                 f"--format {format} takes one plan.json, got {len(plan_json)}",
                 field="PLAN_JSON",
             )
-        # everything is read and checked before any writer runs
-        plans = []
-        for pj in plan_json:
-            meta, data = read_plan_files(pj)
-            plans.append((pj, meta, data))
-        pj0, meta0, data0 = plans[0]
+        # everything is read and checked before any writer runs; a plan.json with the
+        # polynomial is exported from it, one without from the trajectory.csv beside it
+        plans = [(pj, ex.read_plan_source(pj)) for pj in plan_json]
+        pj0, src0 = plans[0]
+        meta0 = src0.meta
         suffix = {"rapid": ".mod", "ros": ".yaml", "csv": ".csv"}[format]
         dest = out or pj0.with_name(f"plan_{format}{suffix}")
         _check_out_file(dest)
+        data0 = src0.samples()
         t, q = data0["t"], data0["q"]
         if format == "ros":
             n = q.shape[1]
@@ -594,7 +611,7 @@ def export(
 
             ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
             demo_name = str(yaml.safe_load(ref.read_text(encoding="utf-8"))["name"])
-            made_on = {str(m.get("cell", "")) for _, m, _ in plans}
+            made_on = {str(src.meta.get("cell", "")) for _, src in plans}
             if made_on != {demo_name}:
                 other = sorted(made_on - {demo_name})[0]
                 raise InputError(
@@ -605,8 +622,9 @@ def export(
         c = _cell(cell or "demo")
         legs = []
         used: set[str] = set()
-        for k, (_, meta, data) in enumerate(plans):
-            tt, qq = ex.resample(data["t"], data["q"], data.get("qd"), data.get("qdd"))
+        for k, (_, src) in enumerate(plans):
+            meta = src.meta
+            tt, qq = src.resampled(0.001)
             if len(plans) == 1:
                 name = proc
             else:

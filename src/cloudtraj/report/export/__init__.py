@@ -7,7 +7,9 @@ One module per format:
   (:func:`to_rapid`, :func:`to_rapid_cycle`);
 - :mod:`.ros`: a ROS 2 ``trajectory_msgs/msg/JointTrajectory`` as YAML (:func:`to_ros_yaml`);
 - :mod:`.csv`: a plain CSV of time and joint values (:func:`to_csv`, :func:`read_joint_csv`,
-  :func:`read_trajectory_csv`).
+  :func:`read_trajectory_csv`);
+- :mod:`.source`: a saved plan as the exporters read it (:func:`read_plan_source`): its
+  exact polynomial, or the CSV of a plan saved without one.
 
 Inputs are plain arrays in SI units: ``t`` in s, ``q`` in rad, ``qd`` in rad/s, ``qdd`` in
 rad/s², ``qddd`` in rad/s³. RAPID takes degrees and millimetres; the conversion happens on
@@ -35,6 +37,7 @@ from cloudtraj.report.export.rapid import (
     tooldata,
 )
 from cloudtraj.report.export.ros import to_ros_yaml
+from cloudtraj.report.export.source import PlanSource, read_plan_source
 
 __all__ = [
     "to_rapid",
@@ -51,6 +54,8 @@ __all__ = [
     "loaddata",
     "quaternion",
     "to_ros_yaml",
+    "PlanSource",
+    "read_plan_source",
     "to_csv",
     "read_joint_csv",
     "read_trajectory_csv",
