@@ -36,7 +36,8 @@ if TYPE_CHECKING:
 
 PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
 
-#: The exit code of each status: 0 done, 1 no feasible plan or a failure, 130 Ctrl-C.
+#: The exit code of a plan's status (and of an error's): 0 done, 1 no feasible plan or a
+#: failure, 130 Ctrl-C. (``batch`` counts an infeasible job as a result: it exits 0.)
 EXIT_CODES: dict[Status, int] = {
     Status.FEASIBLE: 0,
     Status.SKIPPED: 0,
