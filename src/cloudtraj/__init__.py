@@ -15,6 +15,12 @@ _EXPORTS: dict[str, str] = {
     "Robot": "cloudtraj.robot.model",
     "PointCloud": "cloudtraj.geometry.pointcloud",
     "Workcell": "cloudtraj.workcell.cell",
+    "MultiCell": "cloudtraj.workcell.multi",
+    "load_cell": "cloudtraj.workcell.multi",
+    "plan_cell": "cloudtraj.planning.multi",
+    "Task": "cloudtraj.planning.multi",
+    "CellPlan": "cloudtraj.planning.multi",
+    "Status": "cloudtraj.status",
     "Quintic": "cloudtraj.trajectory.profiles",
     "TwoQuintics": "cloudtraj.trajectory.profiles",
     "SexticVia": "cloudtraj.trajectory.profiles",
@@ -34,9 +40,11 @@ _EXPORTS: dict[str, str] = {
 }
 
 __all__ = [
+    "CellPlan",
     "CloudtrajError",
     "CollisionError",
     "InputError",
+    "MultiCell",
     "NoPlanError",
     "PiecewisePolynomial",
     "PlanOptions",
@@ -47,10 +55,14 @@ __all__ = [
     "QuinticBSpline",
     "Robot",
     "SexticVia",
+    "Status",
+    "Task",
     "TwoQuintics",
     "UnreachableError",
     "Workcell",
+    "load_cell",
     "plan",
+    "plan_cell",
     "plan_many",
     "retime",
     "__version__",
@@ -67,14 +79,17 @@ if TYPE_CHECKING:  # pragma: no cover
     )
     from cloudtraj.geometry.pointcloud import PointCloud
     from cloudtraj.planning.api import plan
+    from cloudtraj.planning.multi import CellPlan, Task, plan_cell
     from cloudtraj.planning.request import PlanOptions, PlanRequest
     from cloudtraj.planning.result import PlanResult
     from cloudtraj.robot.model import Robot
+    from cloudtraj.status import Status
     from cloudtraj.trajectory.bspline import QuinticBSpline
     from cloudtraj.trajectory.piecewise import PiecewisePolynomial
     from cloudtraj.trajectory.profiles import Quintic, SexticVia, TwoQuintics
     from cloudtraj.trajectory.retime import retime
     from cloudtraj.workcell.cell import Workcell
+    from cloudtraj.workcell.multi import MultiCell, load_cell
 
 
 def __getattr__(name: str) -> Any:

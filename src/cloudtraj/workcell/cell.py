@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +26,9 @@ from numpy.typing import NDArray
 from cloudtraj._io import field_path, read_yaml, validate_model
 from cloudtraj.errors import InputError, UnitsWarning
 from cloudtraj.robot.model import Robot
+
+if TYPE_CHECKING:
+    from cloudtraj.workcell.multi import MultiCell
 
 Array = NDArray[np.float64]
 
@@ -90,6 +93,8 @@ class Machine:
     name: str
     cloud: Any  # PointCloud
     covering: tuple[float, float] = (0.0, 0.0)  # as Tool.covering
+    #: robots that may work at its stations at a time (multi-robot cycles wait for it)
+    capacity: int = 1
 
 
 @dataclass(frozen=True)
@@ -187,9 +192,28 @@ class Workcell:
             )
 
     # ------------------------------------------------------------------ loading
+    @overload
     @classmethod
-    def demo(cls) -> Workcell:
-        """The built-in reconstruction of the chapter's four-machine cell."""
+    def demo(cls) -> Workcell: ...
+    @overload
+    @classmethod
+    def demo(cls, name: Literal["default"]) -> Workcell: ...
+    @overload
+    @classmethod
+    def demo(cls, name: Literal["twin"]) -> MultiCell: ...
+    @classmethod
+    def demo(cls, name: str = "default") -> Workcell | MultiCell:
+        """A built-in cell: ``"default"``, the reconstruction of the chapter's four-machine
+        cell; ``"twin"``, that cell with a second IRB 6640 sharing machine M2 (a
+        :class:`~cloudtraj.workcell.multi.MultiCell`)."""
+        if name == "twin":
+            from cloudtraj.workcell.multi import MultiCell
+
+            return MultiCell.demo("twin")
+        if name != "default":
+            raise InputError(
+                "unknown built-in cell; expected 'default' or 'twin'", field="name", value=name
+            )
         ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
         with resources.as_file(ref) as path:
             return cls.from_yaml(path)
@@ -237,90 +261,30 @@ class Workcell:
                 field="collision.spacing",
                 value=sp,
             )
-        r = spec.robot
-        # the cheap checks first: poses and the tool's numbers, then files and sampling
-        base = _finite_pose(r.base, file, "robot.base")
-        if not np.all(np.abs(base[:3, 3]) <= MAX_COORD_M):
+        if spec.robots is not None:
             raise InputError(
-                f"must lie within {MAX_COORD_M:g} m of the cell origin along each axis",
+                "this file describes a cell of several robots ('robots'); load it with "
+                "cloudtraj.load_cell or MultiCell.from_yaml",
                 file=file,
-                field="robot.base.xyz",
-                value=list(r.base.xyz),
+                field="robots",
             )
-        _finite_pose(spec.tool.tcp, file, "tool.tcp")
-        t = spec.tool
-        for k, v, hi, unit in (
-            ("mass", [t.mass], MAX_MASS_KG, "kg"),
-            ("com", t.com, 100.0, "m"),
-            ("inertia", t.inertia or [], MAX_INERTIA, "kg m^2"),
-        ):
-            a = np.asarray(v, dtype=float)
-            if not np.all(np.abs(a) <= hi):  # also refuses NaN
+        if spec.tool is None:
+            raise InputError("required field is missing", file=file, field="tool")
+        # the cheap checks first: poses and the tool's numbers, then files and sampling
+        base = _base_pose(spec.robot.base, file, "robot.base")
+        _check_tool(spec.tool, file, "tool")
+        robot = _load_robot(spec.robot, folder, file, "robot", allow_outside)
+        tool = _load_tool(spec.tool, sp, folder, file, "tool", allow_outside)
+        machines = _load_machines(spec, sp, folder, file, allow_outside)
+        for i, st in enumerate(spec.stations):
+            if st.robot is not None:
                 raise InputError(
-                    f"must be finite, within {hi:g} {unit} in magnitude",
+                    "names a robot, but the cell has one robot ('robot'); remove 'robot' "
+                    "or describe the robots under 'robots'",
                     file=file,
-                    field=f"tool.{k}",
-                    value=v if k != "mass" else t.mass,
+                    field=f"stations[{i}].robot",
                 )
-        out = allow_outside
-        if r.urdf is not None:
-            urdf = _resolve(folder, r.urdf, file, "robot.urdf", out)
-            _check_urdf(urdf, file)
-            with _at(file, "robot.urdf", nest=True):
-                robot = Robot.from_urdf(urdf)
-        elif r.model in (None, "irb6640", "irb6640-235"):
-            robot = Robot.irb6640()
-        else:
-            model = _resolve(folder, r.model, file, "robot.model", out)
-            with _at(file, "robot.model", nest=True):
-                robot = Robot.from_yaml(model)
-        t = spec.tool
-        with _at(file, "tool.geometry"):
-            tool_cloud, tool_cover = (
-                _geometry(t.geometry, sp, folder, file, "tool.geometry", out)
-                if t.geometry
-                else (None, (0.0, 0.0))
-            )
-        tool = Tool(
-            name=t.name,
-            tcp=pose_matrix(t.tcp.xyz, t.tcp.rpy_deg),
-            mass=t.mass,
-            com=np.asarray(t.com),
-            inertia=np.zeros((3, 3)) if t.inertia is None else np.asarray(t.inertia),
-            cloud=tool_cloud,
-            covering=tool_cover,
-        )
-        machines = []
-        for i, m in enumerate(spec.machines):
-            with _at(file, f"machines[{i}].geometry"):
-                local, cover = _geometry(
-                    m.geometry, sp, folder, file, f"machines[{i}].geometry", out
-                )
-            with _at(file, f"machines[{i}].pose"):
-                placed = local.transform(_finite_pose(m.pose, file, f"machines[{i}].pose"))
-            _check_coords(placed, file, f"machines[{i}]")
-            machines.append(Machine(m.name, placed, cover))
-        stations = {}
-        mnames = [m.name for m in spec.machines]
-        for i, s in enumerate(spec.stations):
-            if s.machine is not None and s.machine not in mnames:
-                raise InputError(
-                    f"names machine '{s.machine}', which is not defined; the machines are "
-                    f"{', '.join(mnames) or 'none'}",
-                    file=file,
-                    field=f"stations[{i}].machine",
-                )
-            T = _finite_pose(s.tcp, file, f"stations[{i}].tcp")
-            T[:3, 3] += np.asarray(s.approach)
-            if not np.all(np.abs(T[:3, 3]) <= MAX_COORD_M):
-                raise InputError(
-                    f"the station (tcp + approach) must lie within {MAX_COORD_M:g} m of the "
-                    "cell origin along each axis",
-                    file=file,
-                    field=f"stations[{i}]",
-                    value=T[:3, 3].tolist(),
-                )
-            stations[s.name] = Station(s.name, s.machine, T)
+        stations = _load_stations(spec, range(len(spec.stations)), file)
         cell = cls(
             name=spec.name,
             robot=robot,
@@ -679,7 +643,111 @@ class Workcell:
         )
 
 
-def _check_urdf(path: Path, file: str) -> None:
+def _base_pose(pose: Any, file: str, field: str) -> Array:
+    """The (4, 4) base pose of a robot in the cell frame, checked finite and in range."""
+    base = _finite_pose(pose, file, field)
+    if not np.all(np.abs(base[:3, 3]) <= MAX_COORD_M):
+        raise InputError(
+            f"must lie within {MAX_COORD_M:g} m of the cell origin along each axis",
+            file=file,
+            field=f"{field}.xyz",
+            value=list(pose.xyz),
+        )
+    return base
+
+
+def _check_tool(t: Any, file: str, field: str) -> None:
+    """The tool's TCP pose and mass properties are finite and physically bounded."""
+    _finite_pose(t.tcp, file, f"{field}.tcp")
+    for k, v, hi, unit in (
+        ("mass", [t.mass], MAX_MASS_KG, "kg"),
+        ("com", t.com, 100.0, "m"),
+        ("inertia", t.inertia or [], MAX_INERTIA, "kg m^2"),
+    ):
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.abs(a) <= hi):  # also refuses NaN
+            raise InputError(
+                f"must be finite, within {hi:g} {unit} in magnitude",
+                file=file,
+                field=f"{field}.{k}",
+                value=v if k != "mass" else t.mass,
+            )
+
+
+def _load_robot(r: Any, folder: Path, file: str, field: str, allow_outside: bool) -> Robot:
+    """The robot of a ``RobotRef``/``ArmSpec``: URDF, built-in model or robot YAML."""
+    if r.urdf is not None:
+        urdf = _resolve(folder, r.urdf, file, f"{field}.urdf", allow_outside)
+        _check_urdf(urdf, file, f"{field}.urdf")
+        with _at(file, f"{field}.urdf", nest=True):
+            return Robot.from_urdf(urdf)
+    if r.model in (None, "irb6640", "irb6640-235"):
+        return Robot.irb6640()
+    model = _resolve(folder, r.model, file, f"{field}.model", allow_outside)
+    with _at(file, f"{field}.model", nest=True):
+        return Robot.from_yaml(model)
+
+
+def _load_tool(t: Any, spacing: float, folder: Path, file: str, field: str, out: bool) -> Tool:
+    """The tool of a ``ToolSpec``, its geometry sampled at ``spacing`` (flange frame)."""
+    with _at(file, f"{field}.geometry"):
+        cloud, cover = (
+            _geometry(t.geometry, spacing, folder, file, f"{field}.geometry", out)
+            if t.geometry
+            else (None, (0.0, 0.0))
+        )
+    return Tool(
+        name=t.name,
+        tcp=pose_matrix(t.tcp.xyz, t.tcp.rpy_deg),
+        mass=t.mass,
+        com=np.asarray(t.com),
+        inertia=np.zeros((3, 3)) if t.inertia is None else np.asarray(t.inertia),
+        cloud=cloud,
+        covering=cover,
+    )
+
+
+def _load_machines(spec: Any, sp: float, folder: Path, file: str, out: bool) -> list[Machine]:
+    """The machines of a cell file, sampled at ``sp`` and placed in the cell frame."""
+    machines = []
+    for i, m in enumerate(spec.machines):
+        with _at(file, f"machines[{i}].geometry"):
+            local, cover = _geometry(m.geometry, sp, folder, file, f"machines[{i}].geometry", out)
+        with _at(file, f"machines[{i}].pose"):
+            placed = local.transform(_finite_pose(m.pose, file, f"machines[{i}].pose"))
+        _check_coords(placed, file, f"machines[{i}]")
+        machines.append(Machine(m.name, placed, cover, m.capacity))
+    return machines
+
+
+def _load_stations(spec: Any, indices: Any, file: str) -> dict[str, Station]:
+    """The stations ``spec.stations[i]`` for i in ``indices``, approach offsets applied."""
+    stations = {}
+    mnames = [m.name for m in spec.machines]
+    for i in indices:
+        s = spec.stations[i]
+        if s.machine is not None and s.machine not in mnames:
+            raise InputError(
+                f"names machine '{s.machine}', which is not defined; the machines are "
+                f"{', '.join(mnames) or 'none'}",
+                file=file,
+                field=f"stations[{i}].machine",
+            )
+        T = _finite_pose(s.tcp, file, f"stations[{i}].tcp")
+        T[:3, 3] += np.asarray(s.approach)
+        if not np.all(np.abs(T[:3, 3]) <= MAX_COORD_M):
+            raise InputError(
+                f"the station (tcp + approach) must lie within {MAX_COORD_M:g} m of the "
+                "cell origin along each axis",
+                file=file,
+                field=f"stations[{i}]",
+                value=T[:3, 3].tolist(),
+            )
+        stations[s.name] = Station(s.name, s.machine, T)
+    return stations
+
+
+def _check_urdf(path: Path, file: str, field: str = "robot.urdf") -> None:
     """An XML file whose root is <robot>, before pinocchio (whose XML errors go to stderr);
     the message names where, never what the file holds."""
     import xml.etree.ElementTree as ET
@@ -691,13 +759,13 @@ def _check_urdf(path: Path, file: str) -> None:
         raise InputError(
             f"{path} is not valid XML (line {line}), so not a URDF",
             file=file,
-            field="robot.urdf",
+            field=field,
         ) from None
     if root.tag != "robot":
         raise InputError(
             f"{path} is XML but not a URDF (its root element is not <robot>)",
             file=file,
-            field="robot.urdf",
+            field=field,
         )
 
 

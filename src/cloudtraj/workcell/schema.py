@@ -79,9 +79,13 @@ class ToolSpec(_Strict):
 
 
 class MachineSpec(_Strict):
+    """A static machine. ``capacity``: how many robots may work at its stations at a time
+    (multi-robot cycles make the others wait; 1 by default)."""
+
     name: str
     pose: PoseSpec = PoseSpec()
     geometry: list[PartSpec] = Field(min_length=1)
+    capacity: int = Field(default=1, ge=1, le=100)
 
 
 class StationSpec(_Strict):
@@ -96,6 +100,20 @@ class StationSpec(_Strict):
     machine: str | None = None
     tcp: PoseSpec
     approach: Vec3 = (0.0, 0.0, 0.0)
+    #: the robot (a ``robots[].name``) that works at this station; required in a cell of
+    #: several robots, absent in a single-robot cell
+    robot: str | None = None
+
+
+class ArmSpec(_Strict):
+    """One robot of a multi-robot cell: its name, model (as :class:`RobotRef`), base pose
+    in the cell frame and tool (default: the cell's top-level ``tool``)."""
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
+    model: str | None = "irb6640"
+    urdf: str | None = None
+    base: PoseSpec = PoseSpec()
+    tool: ToolSpec | None = None
 
 
 class CollisionSpec(_Strict):
@@ -116,9 +134,13 @@ class CollisionSpec(_Strict):
 
 
 class CellSpec(_Strict):
+    """A cell of one robot (``robot`` and ``tool``) or of several (``robots``, each with its
+    own tool or the shared top-level ``tool``; every station then names its ``robot``)."""
+
     name: str = "workcell"
     robot: RobotRef = RobotRef()
-    tool: ToolSpec
+    robots: list[ArmSpec] | None = Field(default=None, min_length=1, max_length=8)
+    tool: ToolSpec | None = None
     machines: list[MachineSpec] = []
     stations: list[StationSpec] = Field(min_length=1)
     collision: CollisionSpec = CollisionSpec()
