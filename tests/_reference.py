@@ -558,3 +558,59 @@ def run_cells(
             out = list(ex.map(run_cell, *zip(*jobs, strict=True)))
     cases = [c for cs, _ in out for c in cs]
     return cases, sum(s for _, s in out)
+
+
+# ---------------------------------------------------------------------- several robots
+class CrossReference:
+    """Brute-force robot-robot clearance of a multi-robot cell, apart from the library.
+
+    Each robot's bodies are placed by its own DH forward kinematics (:class:`Reference`);
+    every pair of bodies of two different robots, and every body against every other
+    robot's base, is measured by KD-tree distances of the points (branch and bound over
+    voxel clusters, exact), less the pair's sampling inflation as the cell's collision
+    model states it (``pair_inflation``, by name). Data taken from the cell: clouds, bases,
+    margin, the inflation of each pair.
+    """
+
+    def __init__(self, cell: Any) -> None:
+        self.cell = cell
+        self.margin = float(cell.margin)
+        self.refs = {r: Reference(arm) for r, arm in cell.arms.items()}
+        model = cell.cross_model
+        self.inflation = dict(zip(model.checked_pairs, model.pair_inflation, strict=True))
+        self.pairs: list[tuple[str, str, str, str, bool]] = []  # ra, a, rb, b, b is a body
+        names = list(cell.arms)
+        for i, ra in enumerate(names):
+            for rb in names:
+                if rb == ra:
+                    continue
+                for a in self.refs[ra].bodies:
+                    if names.index(rb) > i:
+                        for b in self.refs[rb].bodies:
+                            self.pairs.append((ra, a, rb, b, True))
+                    base = cell.arms[rb].robot.link_names[0]
+                    if base in self.refs[rb].obstacles:
+                        self.pairs.append((ra, a, rb, base, False))
+
+    def clearance(self, q: dict[str, np.ndarray], bound: float | None = None) -> np.ndarray:
+        """Per sample (K,), the least robot-robot clearance, m, exact where below ``bound``
+        (default margin + NEAR); ``bound`` elsewhere."""
+        bound = self.margin + NEAR if bound is None else bound
+        W = {r: ref.body_poses(np.asarray(q[r], float)) for r, ref in self.refs.items()}
+        K = len(next(iter(q.values())))
+        out = np.full(K, bound)
+        for ra, a, rb, b, is_body in self.pairs:
+            infl = float(self.inflation[(f"{ra}/{a}", f"{rb}/{b}")])
+            src = self.refs[ra].bodies[a][1]
+            if is_body:
+                tgt = self.refs[rb].bodies[b][1]
+                T = _inv(W[rb][b]) @ W[ra][a]
+            else:
+                tgt = self.refs[rb].obstacles[b]
+                T = W[ra][a]
+            ks, cl, _ = _candidates(src, tgt, T, bound + infl)
+            for k in np.unique(ks):
+                m = ks == k
+                d, _ = _min_points(src, tgt, T, ks[m], cl[m], bound + infl)
+                out[k] = min(out[k], d - infl)
+        return out

@@ -227,48 +227,9 @@ class JointProblem:
     def cross(
         self, trajs: Sequence[PiecewisePolynomial], delays: Array, dt: float, exact: bool = False
     ) -> dict[str, Array]:
-        """Robot-robot check of a batch: ``trajs`` batched (pop,), ``delays`` (pop, m) s.
-
-        Returns ``makespan`` (pop,), ``clearance`` (pop,) the least swept clearance, m,
-        ``fraction`` (pop,) of samples in collision, ``time`` (pop,) of the least clearance
-        (s), and ``pair`` (pop, 2) its body/obstacle codes.
-        """
-        model = self.cell.cross_model
-        pop = len(delays)
-        trajs = [t if t.batch_shape == (pop,) else t[np.zeros(pop, dtype=np.intp)] for t in trajs]
-        dur = np.stack([np.broadcast_to(t.duration, (pop,)) for t in trajs], axis=1)
-        span = delays + dur
-        M = span.max(axis=1)
-        K = int(np.ceil(M.max() / dt)) + 1
-        K = max(K, 2)
-        tt = np.linspace(0.0, 1.0, K)[None, :] * M[:, None]  # (pop, K)
-        poses = []
-        for j in self._order:  # the cross model's robot order
-            q = trajs[j].sample(tt - delays[:, j : j + 1]).q  # (pop, K, n)
-            poses.append(self.arms[j].body_poses(q))
-        P = np.ascontiguousarray(np.concatenate(poses, axis=2).reshape(pop * K, -1, 4, 4))
-        # Sweeps: a point pair's distance changes by at most the two bodies' steps, so each
-        # sample is checked with half the larger step on either side (the motion between
-        # samples covered). Samples whose bounding spheres are provably apart by more than
-        # the margin (with sweep, inflation and tolerance) skip the kernel.
-        sweep, bound = self.cell.cross_sweeps(P, K)
-        rows = np.flatnonzero(bound < model.margin + model.tolerance)
-        rep = model.check(P, sweep=sweep, validate=False, exact=exact, rows=rows)
-        clear_all = np.minimum(bound, model.max_distance)
-        clear_all[rows] = rep.clearance_m
-        coll_all = np.zeros(pop * K, dtype=np.bool_)
-        coll_all[rows] = rep.collision
-        pair_all = np.full((pop * K, 2), -1, dtype=np.int64)
-        pair_all[rows] = rep.pair
-        clear = clear_all.reshape(pop, K)
-        k = np.argmin(clear, axis=1)
-        return {
-            "makespan": M,
-            "clearance": clear[np.arange(pop), k],
-            "fraction": coll_all.reshape(pop, K).mean(axis=1),
-            "time": tt[np.arange(pop), k],
-            "pair": pair_all.reshape(pop, K, 2)[np.arange(pop), k],
-        }
+        """:func:`cross_check` of candidates: ``trajs`` and ``delays`` (pop, m) in task order."""
+        order = self._order
+        return cross_check(self.cell, [trajs[j] for j in order], delays[:, order], dt, exact)
 
     def evaluate(self, X: Array) -> dict[str, Array]:
         """F (pop,), G (pop, 6 m + 1), ``time`` (makespan) and ``jerk`` (summed), for X."""
@@ -296,6 +257,81 @@ class JointProblem:
 
     def seeds(self) -> Array:
         return np.clip(self.extra_seeds, self.xl, self.xu)
+
+
+def cross_check(
+    cell: MultiCell,
+    trajs: Sequence[PiecewisePolynomial],
+    delays: Any,
+    dt: float,
+    exact: bool = False,
+) -> dict[str, Array]:
+    """Robot-robot check of timed motions on a common clock, sound between samples.
+
+    Parameters
+    ----------
+    cell : MultiCell
+    trajs : one trajectory per robot, in ``cell.robot_names`` order, each batched (pop,) or
+        single (the same for every candidate)
+    delays : (pop, m) float, s — each robot waits this long at its start before moving
+    dt : s — the largest sample step; each candidate's makespan is sampled evenly
+    exact : clearances exact below the margin too (else a colliding sample's is a bound)
+
+    Returns
+    -------
+    dict of (pop,) arrays: ``makespan`` (s), ``clearance`` the least swept clearance (m,
+    every robot-robot pair, sweeps from :meth:`MultiCell.cross_sweeps`: a bound of the
+    motion between samples; < margin is a collision), ``fraction`` of samples in collision,
+    ``time`` of the least clearance (s), and ``pair`` (pop, 2) its body and target codes
+    (as ``CollisionReport.pair``).
+    """
+    model = cell.cross_model
+    D = np.atleast_2d(np.asarray(delays, dtype=np.float64))
+    pop = len(D)
+    if D.shape[1] != len(cell.arms) or len(trajs) != len(cell.arms):
+        raise InputError(
+            f"give one trajectory and one delay per robot ({len(cell.arms)})", field="delays"
+        )
+    batched = []
+    for t in trajs:
+        if t.batch_shape != (pop,):
+            one = t if t.batch_shape == () else t[0]
+            t = PiecewisePolynomial(
+                np.broadcast_to(one.breaks, (pop, *one.breaks.shape)),
+                np.broadcast_to(one.coeffs, (pop, *one.coeffs.shape)),
+            )
+        batched.append(t)
+    dur = np.stack([t.duration for t in batched], axis=1)
+    M = (D + dur).max(axis=1)
+    K = max(int(np.ceil(M.max() / dt)) + 1, 2)
+    tt = np.linspace(0.0, 1.0, K)[None, :] * M[:, None]  # (pop, K)
+    poses = [
+        arm.body_poses(t.sample(tt - D[:, j : j + 1]).q)
+        for j, (arm, t) in enumerate(zip(cell.arms.values(), batched, strict=True))
+    ]
+    P = np.ascontiguousarray(np.concatenate(poses, axis=2).reshape(pop * K, -1, 4, 4))
+    # Sweeps: a point pair's distance changes by at most the two bodies' steps, so each
+    # sample is checked with half the larger step on either side (the motion between
+    # samples covered). Samples whose bounding spheres are provably apart by more than
+    # the margin (with sweep, inflation and tolerance) skip the kernel.
+    sweep, bound = cell.cross_sweeps(P, K)
+    rows = np.flatnonzero(bound < model.margin + model.tolerance)
+    rep = model.check(P, sweep=sweep, validate=False, exact=exact, rows=rows)
+    clear_all = np.minimum(bound, model.max_distance)
+    clear_all[rows] = rep.clearance_m
+    coll_all = np.zeros(pop * K, dtype=np.bool_)
+    coll_all[rows] = rep.collision
+    pair_all = np.full((pop * K, 2), -1, dtype=np.int64)
+    pair_all[rows] = rep.pair
+    clear = clear_all.reshape(pop, K)
+    k = np.argmin(clear, axis=1)
+    return {
+        "makespan": M,
+        "clearance": clear[np.arange(pop), k],
+        "fraction": coll_all.reshape(pop, K).mean(axis=1),
+        "time": tt[np.arange(pop), k],
+        "pair": pair_all.reshape(pop, K, 2)[np.arange(pop), k],
+    }
 
 
 # ----------------------------------------------------------------------------- planning
