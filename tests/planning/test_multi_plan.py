@@ -11,7 +11,7 @@ from cloudtraj.planning.multi import CellPlan
 from cloudtraj.status import Status
 from tests._reference import CrossReference, Reference
 
-CROSSING = [Task("R1", "R1.M1", "R1.M3"), Task("R2", "R2.M5", "R2.M2")]
+CROSSING = [Task("R1", "R1.M4", "R1.M1"), Task("R2", "R2.M5", "R2.M2")]
 
 
 @pytest.fixture(scope="module")

@@ -59,7 +59,7 @@ def test_twin_cell_shares_machines_and_keeps_stations_per_robot(twin: MultiCell)
     assert twin.capacity("M2") == 1
     # the second base is where the file puts it, turned 180 degrees about z
     B = twin.arm("R2").base
-    np.testing.assert_allclose(B[:3, 3], [2.30, -0.90, 0.0])
+    np.testing.assert_allclose(B[:3, 3], [2.60, -1.30, 0.0])
     np.testing.assert_allclose(B[:3, :3], np.diag([-1.0, -1.0, 1.0]), atol=1e-12)
     # robot-robot pairs: every body of one robot against every body and the base of the other
     a, b = twin.cross_pairs

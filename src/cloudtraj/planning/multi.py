@@ -285,7 +285,6 @@ def cross_check(
     ``time`` of the least clearance (s), and ``pair`` (pop, 2) its body and target codes
     (as ``CollisionReport.pair``).
     """
-    model = cell.cross_model
     D = np.atleast_2d(np.asarray(delays, dtype=np.float64))
     pop = len(D)
     if D.shape[1] != len(cell.arms) or len(trajs) != len(cell.arms):
@@ -305,10 +304,36 @@ def cross_check(
     M = (D + dur).max(axis=1)
     K = max(int(np.ceil(M.max() / dt)) + 1, 2)
     tt = np.linspace(0.0, 1.0, K)[None, :] * M[:, None]  # (pop, K)
-    poses = [
-        arm.body_poses(t.sample(tt - D[:, j : j + 1]).q)
-        for j, (arm, t) in enumerate(zip(cell.arms.values(), batched, strict=True))
-    ]
+    q = [t.sample(tt - D[:, j : j + 1]).q for j, t in enumerate(batched)]
+    clear, coll, pair = swept_samples(cell, q, exact)
+    k = np.argmin(clear, axis=1)
+    return {
+        "makespan": M,
+        "clearance": clear[np.arange(pop), k],
+        "fraction": coll.mean(axis=1),
+        "time": tt[np.arange(pop), k],
+        "pair": pair[np.arange(pop), k],
+    }
+
+
+def swept_samples(
+    cell: MultiCell, q: Sequence[Array], exact: bool = False
+) -> tuple[Array, NDArray[np.bool_], NDArray[np.int64]]:
+    """Robot-robot check of sampled motions, swept so that it covers them between samples.
+
+    Parameters
+    ----------
+    q : per robot (``cell.robot_names`` order), its configurations (pop, K, n) rad: pop
+        motions of K samples on a common clock (the samples of all robots simultaneous)
+    exact : as in :func:`cross_check`
+
+    Returns
+    -------
+    clearance (pop, K) m (swept), collision (pop, K) bool, pair (pop, K, 2) int codes
+    """
+    model = cell.cross_model
+    pop, K = q[0].shape[:2]
+    poses = [arm.body_poses(qa) for arm, qa in zip(cell.arms.values(), q, strict=True)]
     P = np.ascontiguousarray(np.concatenate(poses, axis=2).reshape(pop * K, -1, 4, 4))
     # Sweeps: a point pair's distance changes by at most the two bodies' steps, so each
     # sample is checked with half the larger step on either side (the motion between
@@ -317,21 +342,13 @@ def cross_check(
     sweep, bound = cell.cross_sweeps(P, K)
     rows = np.flatnonzero(bound < model.margin + model.tolerance)
     rep = model.check(P, sweep=sweep, validate=False, exact=exact, rows=rows)
-    clear_all = np.minimum(bound, model.max_distance)
-    clear_all[rows] = rep.clearance_m
-    coll_all = np.zeros(pop * K, dtype=np.bool_)
-    coll_all[rows] = rep.collision
-    pair_all = np.full((pop * K, 2), -1, dtype=np.int64)
-    pair_all[rows] = rep.pair
-    clear = clear_all.reshape(pop, K)
-    k = np.argmin(clear, axis=1)
-    return {
-        "makespan": M,
-        "clearance": clear[np.arange(pop), k],
-        "fraction": coll_all.reshape(pop, K).mean(axis=1),
-        "time": tt[np.arange(pop), k],
-        "pair": pair_all.reshape(pop, K, 2)[np.arange(pop), k],
-    }
+    clear = np.minimum(bound, model.max_distance)
+    clear[rows] = rep.clearance_m
+    coll = np.zeros(pop * K, dtype=np.bool_)
+    coll[rows] = rep.collision
+    pair = np.full((pop * K, 2), -1, dtype=np.int64)
+    pair[rows] = rep.pair
+    return clear.reshape(pop, K), coll.reshape(pop, K), pair.reshape(pop, K, 2)
 
 
 # ----------------------------------------------------------------------------- planning

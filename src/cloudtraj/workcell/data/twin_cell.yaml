@@ -1,12 +1,14 @@
 # The built-in twin cell: the demo cell (demo_cell.yaml) with a second ABB IRB 6640, R2,
-# standing 2.47 m from R1 across machine M2, which both robots serve (capacity 1: one robot
-# at a time), and R2's own bench M5. The robots' work envelopes overlap over M2, so the
-# transfers R1 M1 -> M3 and R2 M5 -> M2 cross there. A reconstruction for the chapter's
-# future work (multi-robot cells), not measured data. Units: m, kg; rpy_deg in degrees.
+# standing 2.91 m from R1 across machine M2, which both robots serve (capacity 1: one robot
+# at a time), and R2's own bench M5. The robots' work envelopes overlap over M2: R1's
+# transfer M4 -> M1 swings its arm past M3 and M2 (axis 1 turns 236 degrees through the
+# front) while R2's M5 -> M2 reaches into M2, so the two cross there. A reconstruction for
+# the chapter's future work (multi-robot cells), not measured data. Units: m, kg; degrees
+# in rpy_deg.
 name: Twin sand-core cell (the demo cell with a second IRB 6640 sharing M2)
 robots:
   - {name: R1, model: irb6640, base: {xyz: [0.0, 0.0, 0.0]}}
-  - {name: R2, model: irb6640, base: {xyz: [2.30, -0.90, 0.0], rpy_deg: [0, 0, 180.0]}}
+  - {name: R2, model: irb6640, base: {xyz: [2.60, -1.30, 0.0], rpy_deg: [0, 0, 180.0]}}
 tool:
   name: gripper
   # Flange frame: z out of the flange. The gripper hangs 0.50 m below the flange.
