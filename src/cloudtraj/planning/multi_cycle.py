@@ -316,8 +316,8 @@ def plan_cell_cycle(
     kw = {"profile": profile, "n_via": n_via, "alpha": alpha, "seed": seed, "options": opts}
     results = _plan_alone(cell, tasks, kw, usable_processes(processes))
     by_robot: dict[str, list[PlanResult]] = {r: [] for r in rt}
-    for t, res in zip(tasks, results, strict=True):
-        by_robot[t.robot].append(res)
+    for task, res in zip(tasks, results, strict=True):
+        by_robot[task.robot].append(res)
     durations = {r: [float(x.execution_time_s) for x in v] for r, v in by_robot.items()}
     extra = {r: [0.0] * len(v) for r, v in by_robot.items()}
     names = cell.robot_names
