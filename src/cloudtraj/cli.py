@@ -85,6 +85,10 @@ def _main(
 
 
 CellArg = Annotated[str, typer.Argument(help="A cell YAML file, or 'demo' for the built-in cell.")]
+MultiCellArg = Annotated[
+    str,
+    typer.Argument(help="A cell YAML file with 'robots', or 'twin' for the built-in twin cell."),
+]
 NoCache = Annotated[
     bool,
     typer.Option(
@@ -868,6 +872,176 @@ def batch(
             _fail(130, f"interrupted; {stopped} of {len(results)} jobs not finished")
         if bad:
             _fail(1, f"{len(bad)} of {len(results)} jobs failed (listed above)")
+
+    _run(body)
+
+
+def _multi_cell(cell: str, allow_outside: bool, no_cache: bool) -> Any:
+    """A multi-robot cell: a file with 'robots', or 'twin' for the built-in one."""
+    from cloudtraj.workcell.multi import MultiCell
+
+    if no_cache:
+        os.environ["CLOUDTRAJ_NO_CACHE"] = "1"
+    if cell == "twin":
+        return MultiCell.demo("twin")
+    if cell == "demo":
+        _bad("CELL", "is the built-in cell of one robot; give a cell with robots, or 'twin'", cell)
+    return MultiCell.from_yaml(cell, allow_outside=allow_outside)
+
+
+def _options(pop_size: int, generations: int) -> Any:
+    from dataclasses import replace
+
+    from cloudtraj.planning.multi import FAST_OPTIONS
+
+    _int_in("--pop-size", pop_size, 2, MAX_POP_SIZE)
+    _int_in("--generations", generations, 1, MAX_GENERATIONS)
+    return replace(FAST_OPTIONS, pop_size=pop_size, generations=generations)
+
+
+def _write_multi(console: Any, out: Path, c: Any, res: Any, figures: bool) -> None:
+    from cloudtraj.report.multi import write_cell_outputs
+
+    write_cell_outputs(out, c, res, figures=figures)
+    console.print(res.summary(), soft_wrap=True, highlight=False, markup=False)
+    console.print(f"wrote {out}")
+    if not res.feasible:
+        _fail(1, res.message)
+
+
+@app.command("plan-cell")
+def plan_cell_cmd(
+    cell: MultiCellArg,
+    task: Annotated[
+        list[str],
+        typer.Option(
+            help="One per robot: ROBOT:FROM-TO (station names of that robot), e.g. "
+            "R1:R1.M4-R1.M1; ROBOT:FROM-TO@DELAY gives a start delay in s."
+        ),
+    ],
+    profile: Annotated[
+        str, typer.Option(help="quintic | quintic-via | sextic-via | bspline")
+    ] = "sextic-via",
+    alpha: Annotated[float, typer.Option(help=_ALPHA_HELP)] = 0.5,
+    seed: Annotated[int, typer.Option(help="Seed of the search.")] = 0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cell_plan_out"),
+    pop_size: Annotated[int, typer.Option(help="GA population of each robot's search.")] = 16,
+    generations: Annotated[int, typer.Option(help="GA generations of each robot.")] = 15,
+    joint_generations: Annotated[int, typer.Option(help="Generations of the joint GA.")] = 10,
+    figures: Annotated[bool, typer.Option(help="Write the Gantt chart and the viewer.")] = True,
+    processes: Annotated[
+        int | None, typer.Option(help="Processes (default: the allowed cores).")
+    ] = None,
+    allow_outside: AllowOutside = False,
+    no_cache: NoCache = False,
+) -> None:
+    """Plan one transfer per robot of a multi-robot cell jointly (no two robots collide).
+
+    Writes per robot its trajectory (CSV, ROS) and RAPID module with synchronisation,
+    the Gantt chart, the viewer of every robot, cell_plan.json and report.html.
+
+    Example: [bold]cloudtraj plan-cell twin --task R1:R1.M4-R1.M1 --task R2:R2.M5-R2.M2[/]
+    """
+    console = _console()
+
+    def body() -> None:
+        from cloudtraj.planning.multi import Task, plan_cell
+
+        if profile not in PROFILES:
+            _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
+        if not (math.isfinite(alpha) and 0.0 <= alpha <= 1.0):
+            _bad("--alpha", "alpha must lie in [0, 1] (0: smoothest, 1: fastest)", alpha)
+        _int_in("--seed", seed, 0, MAX_SEED)
+        _int_in("--joint-generations", joint_generations, 0, MAX_GENERATIONS)
+        _int_in("--processes", processes, 1, MAX_PROCESSES)
+        opts = _options(pop_size, generations)
+        tasks = []
+        for spec in task:
+            robot, sep, rest = spec.partition(":")
+            legs, _, delay = rest.partition("@")
+            a, dash, b = legs.partition("-")
+            if not (sep and dash and robot and a and b):
+                _bad("--task", "expected ROBOT:FROM-TO or ROBOT:FROM-TO@DELAY", spec)
+            d = 0.0
+            if delay:
+                try:
+                    d = float(delay)
+                except ValueError:
+                    _bad("--task", "the delay after @ must be a number of seconds", spec)
+            tasks.append(Task(robot, a, b, delay_s=d))
+        _check_out_dir(out)
+        c = _multi_cell(cell, allow_outside, no_cache)
+        with console.status("planning every robot, then jointly"):
+            res = plan_cell(
+                c, tasks, profile=profile, alpha=alpha, seed=seed, options=opts,
+                joint_generations=joint_generations, processes=processes,
+            )  # fmt: skip
+        _write_multi(console, out, c, res, figures)
+
+    _run(body)
+
+
+@app.command("cycle")
+def cycle_cmd(
+    cell: MultiCellArg,
+    route: Annotated[
+        list[str],
+        typer.Option(
+            help="One per robot: ROBOT=S1,S2,... (its stations in order), e.g. "
+            "R2=R2.M5,R2.M2,R2.M5."
+        ),
+    ],
+    profile: Annotated[
+        str, typer.Option(help="quintic | quintic-via | sextic-via | bspline")
+    ] = "sextic-via",
+    alpha: Annotated[float, typer.Option(help=_ALPHA_HELP)] = 0.5,
+    seed: Annotated[int, typer.Option(help="Seed of the search.")] = 0,
+    dwell: Annotated[float, typer.Option(help="Stay at each station between legs, s.")] = 0.0,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cycle_out"),
+    pop_size: Annotated[int, typer.Option(help="GA population of each leg's search.")] = 16,
+    generations: Annotated[int, typer.Option(help="GA generations of each leg.")] = 15,
+    figures: Annotated[bool, typer.Option(help="Write the Gantt chart and the viewer.")] = True,
+    processes: Annotated[
+        int | None, typer.Option(help="Processes (default: the allowed cores).")
+    ] = None,
+    allow_outside: AllowOutside = False,
+    no_cache: NoCache = False,
+) -> None:
+    """Plan a multi-robot cycle: every robot's route, with waits where a shared machine
+    is busy or a robot must give way to another.
+
+    Example: [bold]cloudtraj cycle twin --route R1=R1.M1,R1.M2,R1.M3 --route R2=R2.M5,R2.M2,R2.M5[/]
+    """
+    console = _console()
+
+    def body() -> None:
+        from cloudtraj.planning.multi_cycle import plan_cell_cycle
+
+        if profile not in PROFILES:
+            _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
+        if not (math.isfinite(alpha) and 0.0 <= alpha <= 1.0):
+            _bad("--alpha", "alpha must lie in [0, 1] (0: smoothest, 1: fastest)", alpha)
+        _int_in("--seed", seed, 0, MAX_SEED)
+        _float_in("--dwell", dwell, 0.0, 3600.0)
+        _int_in("--processes", processes, 1, MAX_PROCESSES)
+        opts = _options(pop_size, generations)
+        routes: dict[str, list[str]] = {}
+        for spec in route:
+            robot, sep, rest = spec.partition("=")
+            stations = [s.strip() for s in rest.split(",") if s.strip()]
+            if not (sep and robot):
+                _bad("--route", "expected ROBOT=S1,S2,...", spec)
+            if robot in routes:
+                _bad("--route", f"robot {robot} has two routes", spec)
+            routes[robot] = stations
+        _check_out_dir(out)
+        c = _multi_cell(cell, allow_outside, no_cache)
+        with console.status("planning and scheduling every robot's legs"):
+            res = plan_cell_cycle(
+                c, routes, profile=profile, alpha=alpha, seed=seed, options=opts,
+                dwell_s=dwell, processes=processes,
+            )  # fmt: skip
+        _write_multi(console, out, c, res, figures)
 
     _run(body)
 

@@ -145,6 +145,47 @@ class CellPlan:
                 return r
         raise InputError(f"no robot named '{name}' in this plan", field="robot", value=name)
 
+    def as_cycle(self) -> Any:
+        """The plan as a :class:`~cloudtraj.planning.multi_cycle.CellCycle` of one leg per
+        robot (its wait before it), for the outputs shared with cycles."""
+        from cloudtraj.planning.multi_cycle import CellCycle, Leg
+
+        legs = tuple(
+            sorted(
+                (
+                    Leg(
+                        robot=r.robot,
+                        index=0,
+                        start=r.start,
+                        goal=r.goal,
+                        start_s=r.delay_s,
+                        wait_s=r.delay_s,
+                        wait_reason="gives way to another robot" if r.delay_s > 0 else "",
+                        execution_time_s=r.execution_time_s,
+                        jerk_integral=r.jerk_integral,
+                        trajectory=r.trajectory,
+                        result=r.alone,
+                    )
+                    for r in self.robots
+                ),
+                key=lambda g: (g.start_s, g.robot),
+            )
+        )
+        return CellCycle(
+            status=self.status,
+            message=self.message,
+            cycle_time_s=self.makespan_s,
+            jerk_integral=self.jerk_integral,
+            legs=legs,
+            cross_clearance_m=self.cross_clearance_m,
+            cross_time_s=self.cross_time_s,
+            violations=self.violations,
+            rounds=0,
+            wall_time_s=self.wall_time_s,
+            seed=self.seed,
+            cell=self.cell,
+        )
+
     def sample(self, dt: float = 0.01) -> tuple[Array, dict[str, Array]]:
         """Cell times (K,) from 0 to the makespan and each robot's q (K, n) rad at them."""
         K = max(int(np.ceil(self.makespan_s / dt)) + 1, 2)

@@ -566,3 +566,58 @@ def pareto_front(
         ax.set_title(title)
     _save_png(fig, path)
     return nd
+
+
+def gantt(
+    path: PathLike,
+    rows: Sequence[tuple[str, str, str, float, float]],
+    end_s: float,
+    *,
+    title: str | None = None,
+) -> None:
+    """A Gantt chart of a multi-robot cycle, one lane per robot, written as PNG.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    rows : list of (robot, kind, label, t0, t1)
+        ``kind`` is ``"move"`` (drawn solid, labelled), ``"wait"`` (hatched, with its
+        reason) or ``"hold"`` (light: at the last station to the end); times in s.
+    end_s : float, s — the cycle time (a dashed line).
+    title : str, optional
+    """
+    path = _check_path(path)
+    title = _check_title(title)
+    robots = list(dict.fromkeys(r for r, *_ in rows))
+    if not robots:
+        raise InputError("rows must hold at least one (robot, kind, label, t0, t1)", field="rows")
+    for i, row in enumerate(rows):
+        if len(row) != 5 or row[1] not in ("move", "wait", "hold"):
+            raise InputError("expected (robot, move|wait|hold, label, t0, t1)", field=f"rows[{i}]")
+        if not (np.isfinite(row[3]) and np.isfinite(row[4]) and row[4] >= row[3]):
+            raise InputError("times must be finite with t1 >= t0", field=f"rows[{i}]")
+    fig = _new_figure(9.0, 1.0 + 0.8 * len(robots))
+    ax = fig.add_subplot()
+    style: dict[str, tuple[str, float, str | None]] = {
+        "move": ("tab:blue", 0.85, None),
+        "wait": ("tab:orange", 0.5, "//"),
+        "hold": ("0.85", 1.0, None),
+    }
+    for robot, kind, label, t0, t1 in rows:
+        y = len(robots) - 1 - robots.index(robot)
+        color, alpha, hatch = style[kind]
+        ax.barh(
+            y, t1 - t0, left=t0, height=0.6, edgecolor="k", linewidth=0.5, color=color,
+            alpha=alpha, hatch=hatch,
+        )  # fmt: skip
+        if kind != "hold" and t1 - t0 > 0.04 * end_s:
+            ax.text(
+                0.5 * (t0 + t1), y, label, ha="center", va="center", fontsize=7,
+                color="white" if kind == "move" else "k", clip_on=True,
+            )  # fmt: skip
+    ax.axvline(end_s, color="k", linestyle="--", linewidth=1)
+    ax.set_yticks(range(len(robots)), robots[::-1])
+    ax.set_xlim(0.0, end_s * 1.02)
+    ax.set_xlabel("cell time (s)")
+    ax.set_title(title or f"Cycle: {end_s:.2f} s (blue: moves, hatched: waits)")
+    _save_png(fig, path)

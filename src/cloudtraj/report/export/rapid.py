@@ -96,11 +96,16 @@ class ToolLike(Protocol):
     centre of mass (3,) m in the flange frame, inertia (3, 3) kg m² about the centre of
     mass (flange axes), and a name."""
 
-    name: str
-    tcp: Any
-    mass: float
-    com: Any
-    inertia: Any
+    @property
+    def name(self) -> str: ...
+    @property
+    def tcp(self) -> Any: ...
+    @property
+    def mass(self) -> float: ...
+    @property
+    def com(self) -> Any: ...
+    @property
+    def inertia(self) -> Any: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -576,6 +581,8 @@ def to_rapid_cycle(
     tool: ToolLike | None = None,
     tcp_fk: Callable[[FloatArray], FloatArray] | None = None,
     main: bool = True,
+    main_body: Sequence[str] | None = None,
+    declarations: Sequence[str] = (),
 ) -> RapidExport:
     """Write a whole cycle as one RAPID module: a procedure per leg and a main procedure.
 
@@ -590,6 +597,12 @@ def to_rapid_cycle(
     main : bool
         Write ``PROC options.proc`` calling the legs (with the dwell); False writes the
         legs only (one leg named ``options.proc`` is then the whole program).
+    main_body : list of str, optional
+        The statements of ``PROC options.proc`` instead of the plain calls (multi-robot
+        programs: synchronisation and planned waits around the leg calls).
+    declarations : list of str
+        Module-level declarations written before the targets (``PERS tasks``, ``VAR
+        syncident``).
 
     Returns
     -------
@@ -698,7 +711,10 @@ def to_rapid_cycle(
                 f"{zones[i - 1]}, {tool_name}{tload};"
             )
         procs.append("    ENDPROC")
-    if main:
+    if main and main_body is not None:
+        procs += ["", f"    PROC {opts.proc}()", *(f"        {ln}" for ln in main_body)]
+        procs.append("    ENDPROC")
+    elif main:
         procs += ["", f"    PROC {opts.proc}()"]
         for name, _, _ in checked:
             procs.append(f"        {name};")
@@ -719,6 +735,7 @@ def to_rapid_cycle(
         "    ! Each timed MoveAbsJ takes \\T:= the planned time between its two targets, s.",
         "    ! Check the motion in RobotStudio (reduced speed) before running it on the robot.",
         *head,
+        *(f"    {d}" for d in declarations),
         "",
         *decl,
         *procs,

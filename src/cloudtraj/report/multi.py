@@ -1,0 +1,293 @@
+"""Outputs of a multi-robot plan or cycle: per-robot programs and trajectories, the Gantt
+chart, the viewer animating every robot, and a report.
+
+``write_cell_outputs(out, cell, plan)`` writes, for a :class:`~cloudtraj.planning.multi.
+CellPlan` or a :class:`~cloudtraj.planning.multi_cycle.CellCycle`:
+
+* ``<robot>_trajectory.csv``: the robot's joints on the cell's clock (waits included);
+* ``<robot>_joint_trajectory.yaml``: the same as a ROS 2 JointTrajectory;
+* ``<robot>.mod``: one RAPID module per robot (a MultiMove task each, ``T_ROB1``, ...) with
+  the synchronisation points the plan needs (:func:`rapid_modules`);
+* ``gantt.png``, ``viewer.html``, ``cell_plan.json``, ``report.md`` and ``report.html``.
+
+Synchronisation (RAPID ``WaitSyncTask``): every task meets the others at the start
+(``sync_start``), so that the planned waits, being timed from there, keep the robots apart
+as planned. Where a robot waits for a machine that another robot holds, the two tasks also
+meet where the other has left the machine (``sync_<k>``), so that the waiting robot enters
+it only once the machine is free, whatever the real timing of the other's leg. Waits to
+give way to another robot's motion are timed (``WaitTime``) from the last meeting point.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cloudtraj._io import atomic_write_text
+from cloudtraj.planning.multi import CellPlan
+from cloudtraj.planning.multi_cycle import CellCycle, Leg
+from cloudtraj.workcell.multi import MultiCell
+
+__all__ = ["as_cycle", "rapid_modules", "write_cell_outputs"]
+
+#: The cell's clock step of the written trajectories, s.
+OUTPUT_DT = 0.01
+
+
+def as_cycle(plan: CellPlan | CellCycle) -> CellCycle:
+    """A CellPlan (one transfer per robot) as the CellCycle of one leg per robot."""
+    if isinstance(plan, CellCycle):
+        return plan
+    return plan.as_cycle()
+
+
+def _sync_events(cyc: CellCycle, cell: MultiCell) -> list[tuple[str, str, Leg, Leg]]:
+    """Per wait for a busy machine: (sync name, machine, the releasing leg, the waiting leg).
+
+    The releasing leg is the holder's leg that leaves the machine's station and ends last
+    before (or when) the waiting leg sets off."""
+    out = []
+    k = 0
+    for leg in cyc.legs:
+        if not leg.wait_reason.startswith("machine "):
+            continue
+        machine = leg.wait_reason.split()[1]
+        holder = leg.wait_reason.split("(")[-1].rstrip(")")
+        leaving = [
+            g
+            for g in cyc.robot_legs(holder)
+            if cell.arm(holder).stations[g.start].machine == machine
+            and g.end_s <= leg.start_s + 1e-9
+        ]
+        if leaving:
+            k += 1
+            out.append((f"sync_{k}", machine, max(leaving, key=lambda g: g.end_s), leg))
+    return out
+
+
+def rapid_modules(
+    folder: Path, cell: MultiCell, plan: CellPlan | CellCycle, options: Any = None
+) -> dict[str, Any]:
+    """One RAPID module per robot, ``<folder>/<robot>.mod`` (MultiMove tasks ``T_ROB1``...,
+    in the cell's robot order). Returns each robot's
+    :class:`~cloudtraj.report.export.rapid.RapidExport`."""
+    from dataclasses import replace
+
+    from cloudtraj.report.export.rapid import RapidLeg, RapidOptions, to_rapid_cycle
+
+    cyc = as_cycle(plan)
+    base = options or RapidOptions()
+    robots = list(cell.robot_names)
+    tasks = [f"T_ROB{i + 1}" for i in range(len(robots))]
+    events = _sync_events(cyc, cell)
+    task_list = ",".join(f'["{t}"]' for t in tasks)
+    decl = [
+        "! MultiMove: the tasks of every robot, and where they meet (WaitSyncTask).",
+        f"PERS tasks all_tasks{{{len(tasks)}}} := [{task_list}];",
+        "VAR syncident sync_start;",
+    ]
+    for name, machine, rel, wait in events:
+        pair = ",".join(f'["{tasks[robots.index(r)]}"]' for r in (rel.robot, wait.robot))
+        decl += [
+            f"! {name}: {wait.robot} enters {machine} once {rel.robot} has left it.",
+            f"PERS tasks {name}_tasks{{2}} := [{pair}];",
+            f"VAR syncident {name};",
+        ]
+    out = {}
+    for r in robots:
+        legs = cyc.robot_legs(r)
+        rl = []
+        for leg in legs:
+            T = leg.execution_time_s
+            t = np.linspace(0.0, T, max(int(np.ceil(T / 0.001)) + 1, 2))
+            rl.append(RapidLeg(f"leg{leg.index + 1}", t, leg.trajectory.sample(t).q))
+        body = ["WaitSyncTask sync_start, all_tasks;"]
+        clock = 0.0  # the planned cell time this task has reached
+        for leg in legs:
+            for name, _, rel, wait in events:
+                if wait is leg:
+                    body.append(f"WaitSyncTask {name}, {name}_tasks;  ! {rel.robot} has left")
+                    clock = max(clock, rel.end_s)
+            pause = leg.start_s - clock
+            if pause > 5e-4:
+                why = f"  ! {leg.wait_reason}" if leg.wait_reason else ""
+                body.append(f"WaitTime \\InPos, {pause:.3f};{why}")
+            body.append(f"leg{leg.index + 1};  ! {leg.start} -> {leg.goal}")
+            clock = leg.end_s
+            for name, _, rel, _ in events:
+                if rel is leg:
+                    body.append(f"WaitSyncTask {name}, {name}_tasks;  ! {rel.goal} reached")
+        arm = cell.arm(r)
+        opts = replace(base, module=f"Cloudtraj{r}"[:32].replace(".", "_").replace("-", "_"))
+        out[r] = to_rapid_cycle(
+            folder / f"{r}.mod",
+            rl,
+            options=opts,
+            tool=arm.tool,
+            tcp_fk=arm.tcp_positions,
+            main_body=body,
+            declarations=decl,
+        )
+    return out
+
+
+def _summary(cyc: CellCycle, plan: CellPlan | CellCycle) -> dict[str, Any]:
+    d: dict[str, Any] = {
+        "kind": "cell_plan" if isinstance(plan, CellPlan) else "cell_cycle",
+        "cell": cyc.cell,
+        "status": cyc.status.value,
+        "message": cyc.message,
+        "cycle_time_s": cyc.cycle_time_s,
+        "jerk_integral": cyc.jerk_integral,
+        "robot_robot_clearance_m": cyc.cross_clearance_m,
+        "robot_robot_closest_time_s": cyc.cross_time_s,
+        "violations": list(cyc.violations),
+        "waits_s": cyc.waits_s(),
+        "legs": [
+            {
+                "robot": g.robot,
+                "leg": g.index + 1,
+                "from": g.start,
+                "to": g.goal,
+                "start_s": g.start_s,
+                "wait_s": g.wait_s,
+                "wait_reason": g.wait_reason,
+                "execution_time_s": g.execution_time_s,
+                "end_s": g.end_s,
+                "jerk_integral": g.jerk_integral,
+            }
+            for g in cyc.legs
+        ],
+        "seed": cyc.seed,
+    }
+    if isinstance(plan, CellPlan):
+        d["objective"] = plan.objective
+        d["independent_collides"] = plan.independent_collides
+        d["independent_robot_robot_clearance_m"] = plan.independent_cross_clearance_m
+    return d
+
+
+def _report(cyc: CellCycle, files: dict[str, str], title: str) -> str:
+    lines = [
+        f"# {title}",
+        "",
+        f"**{cyc.status.value}**: {cyc.message}",
+        "",
+        f"Cycle time **{cyc.cycle_time_s:.3f} s**, summed jerk {cyc.jerk_integral:.4g} "
+        f"rad²/s⁵, least robot-robot clearance {cyc.cross_clearance_m:.4f} m "
+        f"(t = {cyc.cross_time_s:.3f} s).",
+        "",
+        "| robot | leg | from | to | waits (s) | why | starts (s) | moves (s) | ends (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for g in cyc.legs:
+        lines.append(
+            f"| {g.robot} | {g.index + 1} | {g.start} | {g.goal} | {g.wait_s:.3f} | "
+            f"{g.wait_reason or '-'} | {g.start_s:.3f} | {g.execution_time_s:.3f} | "
+            f"{g.end_s:.3f} |"
+        )
+    lines += ["", "![Gantt chart of the cycle](gantt.png)", ""]
+    if cyc.violations:
+        lines += ["## Violations", "", *(f"- {v}" for v in cyc.violations), ""]
+    lines += ["## Files", "", *(f"- `{f}`: {what}" for what, f in files.items()), ""]
+    return "\n".join(lines)
+
+
+def write_cell_outputs(
+    out: str | Path,
+    cell: MultiCell,
+    plan: CellPlan | CellCycle,
+    *,
+    figures: bool = True,
+    rapid_options: Any = None,
+) -> dict[str, str]:
+    """Write every output of a multi-robot plan or cycle into ``out`` (see the module).
+
+    Returns what was written: description -> file name.
+    """
+    from cloudtraj.report.casestudy import render_html
+    from cloudtraj.report.export.csv import to_csv
+    from cloudtraj.report.export.ros import to_ros_yaml
+
+    folder = Path(out)
+    folder.mkdir(parents=True, exist_ok=True)
+    cyc = as_cycle(plan)
+    t, q = cyc.sample(OUTPUT_DT)
+    files: dict[str, str] = {}
+    for r in cyc.robots:
+        arm = cell.arm(r)
+        qd = np.gradient(q[r], t, axis=0)
+        to_csv(folder / f"{r}_trajectory.csv", t, q[r], joint_names=arm.robot.joint_names)
+        to_ros_yaml(
+            folder / f"{r}_joint_trajectory.yaml",
+            t,
+            q[r],
+            qd,
+            joint_names=arm.robot.joint_names,
+        )
+        files[f"{r}: joints on the cell's clock (s, rad), waits included"] = f"{r}_trajectory.csv"
+        files[f"{r}: ROS 2 JointTrajectory"] = f"{r}_joint_trajectory.yaml"
+    for r, _ in rapid_modules(folder, cell, plan, rapid_options).items():
+        files[f"{r}: RAPID module (MultiMove task, synchronised)"] = f"{r}.mod"
+    atomic_write_text(folder / "cell_plan.json", json.dumps(_summary(cyc, plan), indent=2))
+    files["the plan's figures, legs and waits"] = "cell_plan.json"
+    if figures:
+        from cloudtraj.report.figures import gantt
+
+        gantt(folder / "gantt.png", cyc.gantt(), cyc.cycle_time_s, title=f"{cell.name}")
+        files["Gantt chart of the cycle"] = "gantt.png"
+        _viewer(folder / "viewer.html", cell, cyc)
+        files["3-D viewer of every robot"] = "viewer.html"
+    md = _report(cyc, files, f"{cell.name}: {'cycle' if isinstance(plan, CellCycle) else 'plan'}")
+    atomic_write_text(folder / "report.md", md)
+    atomic_write_text(folder / "report.html", render_html(md, folder))
+    return files
+
+
+def _viewer(path: Path, cell: MultiCell, cyc: CellCycle) -> None:
+    from cloudtraj.report.casestudy import PATH_COLORS, ROBOT_COLOR, TOOL_COLOR, machine_color
+    from cloudtraj.report.viewer import write_viewer
+
+    frames = max(40, min(80, int(cyc.cycle_time_s / 0.1)))
+    t = np.linspace(0.0, cyc.cycle_time_s, frames)
+    q = {r: cyc.sample_robot(r, t) for r in cell.robot_names}
+    clouds = [(m.name, m.cloud.points, machine_color(k)) for k, m in enumerate(cell.machines)]
+    bodies = []
+    for r, arm in cell.arms.items():
+        if arm.link_clouds[0] is not None:
+            clouds.append((f"{r} base", arm.link_clouds[0].transform(arm.base).points, ROBOT_COLOR))
+        n = arm.robot.n_joints
+        for k in arm.body_frames:
+            if k <= n:
+                bodies.append(
+                    (f"{r}/{arm.robot.link_names[k]}", arm.link_clouds[k].points, ROBOT_COLOR)
+                )
+            else:
+                bodies.append((f"{r}/{arm.tool.name}", arm.tool.cloud.points, TOOL_COLOR))
+    tk = np.linspace(0.0, cyc.cycle_time_s, 400)
+    paths = [
+        (
+            f"{r} TCP",
+            cell.arm(r).tcp_positions(cyc.sample_robot(r, tk)),
+            PATH_COLORS[i % len(PATH_COLORS)],
+        )
+        for i, r in enumerate(cell.robot_names)
+    ]
+    marks = [
+        (f"{r} stations", s, st.tcp[:3, 3])
+        for r, arm in cell.arms.items()
+        for s, st in arm.stations.items()
+    ]
+    write_viewer(
+        path,
+        clouds=clouds,
+        trajectories=paths,
+        animation={"bodies": bodies, "poses": cell.body_poses(q), "times": t, "name": cell.name},
+        marks=marks,
+        title=f"cloudtraj: {cell.name}",
+        max_body_points=150,
+        camera_focus=np.stack([a.base[:3, 3] for a in cell.arms.values()]),
+    )
