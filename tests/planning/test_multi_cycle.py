@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests._reference import CrossReference
 
 from cloudtraj import InputError, MultiCell, Workcell
 from cloudtraj.errors import NoPlanError
 from cloudtraj.planning.multi_cycle import CellCycle, plan_cell_cycle
 from cloudtraj.status import Status
-from tests._reference import CrossReference
 
 ROUTES = {"R1": ["R1.M1", "R1.M2", "R1.M3"], "R2": ["R2.M5", "R2.M2", "R2.M5"]}
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from tests._reference import CrossReference, Reference
 
 from cloudtraj import InputError, MultiCell, Task, Workcell, plan_cell
 from cloudtraj.planning.multi import CellPlan
 from cloudtraj.status import Status
-from tests._reference import CrossReference, Reference
 
 CROSSING = [Task("R1", "R1.M4", "R1.M1"), Task("R2", "R2.M5", "R2.M2")]
 
@@ -73,8 +73,7 @@ def test_the_same_seed_gives_the_same_plan_to_the_bit(twin: MultiCell) -> None:
 
     opts = PlanOptions(pop_size=8, generations=3, refine_iterations=4)
     a, b = (
-        plan_cell(twin, CROSSING, options=opts, joint_generations=2, processes=p)
-        for p in (1, 2)
+        plan_cell(twin, CROSSING, options=opts, joint_generations=2, processes=p) for p in (1, 2)
     )
     assert a.objective == b.objective and a.makespan_s == b.makespan_s
     for ra, rb in zip(a.robots, b.robots, strict=True):

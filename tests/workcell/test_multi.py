@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from tests._reference import CrossReference
 
 from cloudtraj import InputError, MultiCell, Workcell, load_cell
-from tests._reference import CrossReference
 
 
 @pytest.fixture(scope="module")

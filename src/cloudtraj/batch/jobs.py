@@ -24,6 +24,10 @@ OptionValue = int | float | str | bool | None
 OptionItems = tuple[tuple[str, OptionValue], ...]
 
 
+#: a multi-robot job's routes: (robot, its stations in order) per robot
+Routes = tuple[tuple[str, tuple[str, ...]], ...]
+
+
 def option_items(opts: PlanOptions) -> OptionItems:
     """``opts`` as sorted (field name, value) pairs (the form a Job and a Leg carry)."""
     return tuple(sorted(dataclasses.asdict(opts).items()))
@@ -68,9 +72,19 @@ class Leg:
     options: OptionItems
     #: the cell file may name files outside its folder (not part of the key)
     allow_outside: bool = False
+    #: a multi-robot job: each robot's stations in order (then start/goal are "")
+    robots: Routes | None = None
 
     def fields(self) -> dict[str, object]:
         """The planning fields of the leg (the ``job`` part of its key)."""
+        if self.robots is not None:
+            return {
+                "robots": {r: list(s) for r, s in self.robots},
+                "profile": self.profile,
+                "alpha": self.alpha,
+                "seed": self.seed,
+                "n_via": self.n_via,
+            }
         return {
             "from": self.start,
             "to": self.goal,
@@ -126,18 +140,28 @@ class Job:
     options: OptionItems = field(default_factory=_default_options)
     #: the cell file may name files outside its folder (not part of the key)
     allow_outside: bool = False
+    #: a multi-robot job: each robot's stations in order, ``((robot, (s1, s2, ...)), ...)``;
+    #: two stations each is one joint transfer (``plan_cell``), more a cycle
+    #: (``plan_cell_cycle``)
+    robots: Routes | None = None
 
     @property
     def is_cycle(self) -> bool:
         return self.cycle is not None
 
+    @property
+    def is_multi(self) -> bool:
+        return self.robots is not None
+
     def fields(self) -> dict[str, object]:
         """The planning fields of the job (the ``job`` part of its key)."""
-        d: dict[str, object] = (
-            {"cycle": list(self.cycle)}
-            if self.cycle is not None
-            else {"from": self.start, "to": self.goal}
-        )
+        d: dict[str, object]
+        if self.robots is not None:
+            d = {"robots": {r: list(s) for r, s in self.robots}}
+        elif self.cycle is not None:
+            d = {"cycle": list(self.cycle)}
+        else:
+            d = {"from": self.start, "to": self.goal}
         d.update(
             profile=self.profile,
             alpha=self.alpha,
@@ -164,11 +188,12 @@ class Job:
     @property
     def name(self) -> str:
         """The job's folder name: route, profile, alpha, seed, then ``key[:8]``."""
-        route = (
-            ("cycle_" + "-".join(self.cycle))
-            if self.cycle is not None
-            else (f"{self.start}-{self.goal}")
-        )
+        if self.robots is not None:
+            route = "cell_" + "_".join(f"{r}-" + "-".join(s) for r, s in self.robots)
+        elif self.cycle is not None:
+            route = "cycle_" + "-".join(self.cycle)
+        else:
+            route = f"{self.start}-{self.goal}"
         extra = f"_v{self.n_via}" if self.n_via != 4 else ""
         extra += "_pareto" if self.pareto else ""
         return (
@@ -176,7 +201,15 @@ class Job:
         )
 
     def legs(self) -> list[Leg]:
-        """The transfers of the job: one, or one per consecutive pair of a cycle."""
+        """The transfers of the job: one, or one per consecutive pair of a cycle (a
+        multi-robot job is one task: its robots are planned together)."""
+        if self.robots is not None:
+            return [
+                Leg(
+                    self.cell, self.cell_hash, "", "", self.profile, self.alpha, self.seed,
+                    self.n_via, False, self.options, self.allow_outside, self.robots,
+                )
+            ]  # fmt: skip
         pairs = (
             list(zip(self.cycle[:-1], self.cycle[1:], strict=True))
             if self.cycle is not None

@@ -23,6 +23,8 @@ from cloudtraj.batch.jobs import Job, leg_dir
 from cloudtraj.status import Status
 
 if TYPE_CHECKING:
+    from cloudtraj.planning.multi import CellPlan
+    from cloudtraj.planning.multi_cycle import CellCycle
     from cloudtraj.planning.result import PlanResult
 
 __all__ = ["JobResult", "JSONRecord", "LegOutcome", "assemble"]
@@ -46,14 +48,15 @@ class LegOutcome:
 
     status : FEASIBLE | INFEASIBLE | INTERRUPTED (the plan's) | NO_PLAN | FAILED
     reason : "" when feasible; the plan's message, or ``"ErrorType: message"``
-    plan : the PlanResult, or None when no plan was made (NO_PLAN, FAILED, or INTERRUPTED
+    plan : the PlanResult (a multi-robot job: its CellPlan or CellCycle), or None when no
+        plan was made (NO_PLAN, FAILED, or INTERRUPTED
         before the first generation)
     wall_time_s : planning wall time, s
     """
 
     status: Status
     reason: str
-    plan: PlanResult | None
+    plan: PlanResult | CellPlan | CellCycle | None
     wall_time_s: float
 
 
@@ -82,7 +85,7 @@ class JobResult:
     result: JSONRecord | None = None
     legs: list[dict[str, Any]] | None = None
     wall_time_s: float = 0.0
-    plans: list[PlanResult | None] = field(default_factory=list, repr=False)
+    plans: list[PlanResult | CellPlan | CellCycle | None] = field(default_factory=list, repr=False)
 
     @property
     def name(self) -> str:

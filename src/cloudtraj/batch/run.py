@@ -46,7 +46,10 @@ from cloudtraj.status import Status
 if TYPE_CHECKING:
     from distributed import Client
 
+    from cloudtraj.planning.multi import CellPlan
+    from cloudtraj.planning.multi_cycle import CellCycle
     from cloudtraj.workcell.cell import Workcell
+    from cloudtraj.workcell.multi import MultiCell
 
 __all__ = [
     "Progress",
@@ -102,6 +105,61 @@ def _load_cell(ref: str, h: str, allow_outside: bool = False) -> Workcell:
         _CELLS[h] = cell
         _CELL_LOADS[h] = _CELL_LOADS.get(h, 0) + 1
         return cell
+
+
+_MULTI: dict[str, MultiCell] = {}
+
+
+def _load_multi(ref: str, h: str, allow_outside: bool = False) -> MultiCell:
+    """The multi-robot cell of ``(ref, hash)`` ("twin" or a file), loaded once per process.
+
+    Raises InputError as :func:`_load_cell` does, and when the file is of one robot."""
+    cached = _MULTI.get(h)
+    if cached is not None:
+        return cached
+    with _CELL_LOCK:
+        cached = _MULTI.get(h)
+        if cached is not None:
+            return cached
+        from cloudtraj.workcell.multi import MultiCell
+
+        if ref == "twin":
+            cell = MultiCell.demo("twin")
+        elif ref == "demo":
+            raise InputError(
+                "the demo cell has one robot; a job with 'robots' needs a cell with robots "
+                "(cell: twin, or a cell file with 'robots')",
+                field="cell",
+            )
+        else:
+            got = sha256_hex(Path(ref).read_bytes())
+            if got != h:
+                raise InputError(
+                    "the cell file changed since the jobs were made (hash mismatch)",
+                    file=ref,
+                    field="cell",
+                )
+            cell = MultiCell.from_yaml(ref, allow_outside=allow_outside)
+        _MULTI[h] = cell
+        _CELL_LOADS[h] = _CELL_LOADS.get(h, 0) + 1
+        return cell
+
+
+def _run_multi(leg: Leg) -> CellPlan | CellCycle:
+    """A multi-robot job: ``plan_cell`` when every robot has two stations (one joint
+    transfer), else ``plan_cell_cycle``; the job's options are each robot's search's."""
+    from cloudtraj.planning.multi import Task, plan_cell
+    from cloudtraj.planning.multi_cycle import plan_cell_cycle
+
+    assert leg.robots is not None
+    cell = _load_multi(leg.cell, leg.cell_hash, leg.allow_outside)
+    kw = {
+        "profile": leg.profile, "n_via": leg.n_via, "alpha": leg.alpha, "seed": leg.seed,
+        "options": leg.plan_options(), "processes": 1,
+    }  # fmt: skip
+    if all(len(st) == 2 for _, st in leg.robots):
+        return plan_cell(cell, [Task(r, st[0], st[1]) for r, st in leg.robots], **kw)  # type: ignore[arg-type]
+    return plan_cell_cycle(cell, {r: list(st) for r, st in leg.robots}, **kw)  # type: ignore[arg-type]
 
 
 def cell_loads() -> dict[str, int]:
@@ -196,6 +254,11 @@ def run_leg(leg: Leg) -> LegOutcome:
 
     t0 = time.perf_counter()
     try:
+        if leg.robots is not None:
+            PLANS_RUN += 1
+            multi = _run_multi(leg)
+            why = "" if multi.status is Status.FEASIBLE else str(multi.message)
+            return LegOutcome(multi.status, why, multi, time.perf_counter() - t0)
         cell = _load_cell(leg.cell, leg.cell_hash, leg.allow_outside)
         PLANS_RUN += 1
         res = plan(
@@ -380,7 +443,11 @@ def _run_on_cluster(
     """Plan the legs on the cluster, longest first; ``leg_done(key, outcome)`` for each."""
     from distributed import CancelledError, KilledWorker, as_completed
 
-    cells = {(leg.cell, leg.cell_hash, leg.allow_outside) for leg in unique.values()}
+    cells = {
+        (leg.cell, leg.cell_hash, leg.allow_outside)
+        for leg in unique.values()
+        if leg.robots is None  # a multi-robot job loads its cell in its own task
+    }
     for c in cells:  # load the cell on every worker up front, once per process
         try:
             partial = client.run(warm, *c)

@@ -48,6 +48,8 @@ class JobEntry(BaseModel):
     from_: Annotated[list[_Station], Field(min_length=1)] | None = Field(None, alias="from")
     to: Annotated[list[_Station], Field(min_length=1)] | None = None
     cycle: Annotated[list[_Cycle], Field(min_length=1)] | None = None
+    #: a multi-robot cell: each robot's stations (two: a joint transfer; more: a cycle)
+    robots: Annotated[dict[str, _Cycle], Field(min_length=1)] | None = None
     profile: Annotated[list[str], Field(min_length=1)] = ["bspline"]
     alpha: Annotated[list[_Alpha], Field(min_length=1)] = [0.5]
     seed: Annotated[list[Annotated[int, Field(ge=0, le=MAX_SEED)]], Field(min_length=1)] = [0]
@@ -70,6 +72,10 @@ class JobEntry(BaseModel):
     @model_validator(mode="after")
     def _one_kind(self) -> JobEntry:
         has_ft = self.from_ is not None or self.to is not None
+        if self.robots is not None:
+            if has_ft or self.cycle is not None:
+                raise ValueError("give one of from/to, cycle or robots")
+            return self
         if self.cycle is not None and has_ft:
             raise ValueError("give either from/to or cycle, not both")
         if self.cycle is None and (self.from_ is None or self.to is None):
@@ -130,8 +136,8 @@ def cell_ref(
         Field ``cell`` (in ``file``): the path is outside ``base_dir`` (unless
         ``allow_outside``) or is not a file.
     """
-    if str(cell) == "demo":
-        return "demo", "demo"
+    if str(cell) in ("demo", "twin"):
+        return str(cell), str(cell)
     p = Path(cell)
     if not p.is_absolute():
         p = Path(base_dir or ".") / p
@@ -187,6 +193,16 @@ def _check_options(opts: PlanOptions, file: str | None) -> None:
 
 def _check_route(e: JobEntry, i: int, file: str | None) -> None:
     """Refuse a transfer from a station to itself (nothing to plan)."""
+    if e.robots is not None:
+        for r, c in e.robots.items():
+            for a, b in zip(c[:-1], c[1:], strict=True):
+                if a == b:
+                    raise InputError(
+                        f"goes from station '{a}' to itself; consecutive stations must differ",
+                        file=file,
+                        field=f"jobs[{i}].robots.{r}",
+                    )
+        return
     if e.cycle is not None:
         for k, c in enumerate(e.cycle):
             for a, b in zip(c[:-1], c[1:], strict=True):
@@ -232,6 +248,22 @@ def expand_jobs(
     out: list[Job] = []
     for i, e in enumerate(js.jobs):
         _check_route(e, i, file)
+        if e.robots is not None:
+            if any(e.pareto):
+                raise InputError(
+                    "pareto is not available for multi-robot jobs",
+                    file=file,
+                    field=f"jobs[{i}].pareto",
+                )
+            routes_m = tuple((r, tuple(st)) for r, st in e.robots.items())
+            for prof, alpha, seed, nv in itertools.product(e.profile, e.alpha, e.seed, e.n_via):
+                out.append(
+                    Job(
+                        None, None, None, prof, float(alpha), int(seed), int(nv), False, ref,
+                        h, opt_items, allow_outside, routes_m,
+                    )
+                )  # fmt: skip
+            continue
         common = itertools.product(e.profile, e.alpha, e.seed, e.n_via, e.pareto)
         routes: list[tuple[str | None, str | None, tuple[str, ...] | None]]
         if e.cycle is not None:

@@ -31,6 +31,8 @@ from cloudtraj.errors import InputError
 from cloudtraj.status import Status
 
 if TYPE_CHECKING:
+    from cloudtraj.planning.multi import CellPlan
+    from cloudtraj.planning.multi_cycle import CellCycle
     from cloudtraj.planning.result import PlanResult
 
 __all__ = ["read_stored", "write_job", "write_plan", "write_summary"]
@@ -43,14 +45,23 @@ _OLD_FEASIBLE = "ok"
 
 
 def write_plan(
-    directory: Path, plan: PlanResult, record: JSONRecord, key: str, job: dict[str, object]
+    directory: Path,
+    plan: PlanResult | CellPlan | CellCycle,
+    record: JSONRecord,
+    key: str,
+    job: dict[str, object],
 ) -> None:
     """``trajectory.csv`` then ``plan.json`` (``record`` with ``batch: {key, job}``), so a
     ``plan.json`` means a complete result."""
     directory.mkdir(parents=True, exist_ok=True)
+    from cloudtraj.planning.result import PlanResult
     from cloudtraj.report.export import to_csv
 
-    if plan.trajectory is not None:
+    if not isinstance(plan, PlanResult):  # a multi-robot plan: each robot on the cell's clock
+        t, q = plan.sample(0.01)
+        for r, qr in q.items():
+            to_csv(directory / f"{r}_trajectory.csv", t, qr)
+    elif plan.trajectory is not None:
         t, s = plan.sampled()
         to_csv(directory / "trajectory.csv", t, s.q, s.qd, s.qdd, s.qddd)
     atomic_write_text(
@@ -277,7 +288,7 @@ def _summary_rows(results: Sequence[JobResult]) -> list[dict[str, object]]:
     return [
         {
             "name": r.name,
-            "kind": "cycle" if r.job.is_cycle else "plan",
+            "kind": "cell" if r.job.is_multi else ("cycle" if r.job.is_cycle else "plan"),
             "status": r.status.value,
             "feasible": "" if r.feasible is None else str(r.feasible).lower(),
             "execution_time_s": r.execution_time_s,

@@ -186,6 +186,19 @@ class CellPlan:
             cell=self.cell,
         )
 
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON record: that of :meth:`as_cycle` (kind ``cell_plan``), with the objective
+        and the robots' clearance when each is planned alone."""
+        d: dict[str, Any] = self.as_cycle().to_dict()
+        d.update(
+            kind="cell_plan",
+            objective=self.objective,
+            alpha=self.alpha,
+            independent_collides=self.independent_collides,
+            independent_robot_robot_clearance_m=float(self.independent_cross_clearance_m),
+        )
+        return d
+
     def sample(self, dt: float = 0.01) -> tuple[Array, dict[str, Array]]:
         """Cell times (K,) from 0 to the makespan and each robot's q (K, n) rad at them."""
         K = max(int(np.ceil(self.makespan_s / dt)) + 1, 2)

@@ -139,6 +139,50 @@ class CellCycle:
                 rows.append((r, "hold", f"at {last.goal}", last.end_s, self.cycle_time_s))
         return rows
 
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON record: status and figures (the keys of a plan's record where they mean
+        the same: ``execution_time_s`` is the cycle time, ``min_clearance_m`` the least
+        clearance of every robot to the machines, itself and the other robots) and the legs."""
+        own = [leg.result.min_clearance_m for leg in self.legs]
+        least = min([*own, self.cross_clearance_m])
+
+        def num(v: float) -> float | None:
+            return float(v) if np.isfinite(v) else None
+
+        return {
+            "kind": "cell_cycle",
+            "cell": self.cell,
+            "status": self.status.value,
+            "message": self.message,
+            "feasible": self.feasible,
+            "execution_time_s": num(self.cycle_time_s),
+            "cycle_time_s": num(self.cycle_time_s),
+            "jerk_integral": num(self.jerk_integral),
+            "min_clearance_m": num(least),
+            "robot_robot_clearance_m": num(self.cross_clearance_m),
+            "robot_robot_closest_time_s": num(self.cross_time_s),
+            "violations": list(self.violations),
+            "waits_s": self.waits_s(),
+            "wall_time_s": self.wall_time_s,
+            "seed": self.seed,
+            "legs": [
+                {
+                    "robot": g.robot,
+                    "leg": g.index + 1,
+                    "from": g.start,
+                    "to": g.goal,
+                    "start_s": g.start_s,
+                    "wait_s": g.wait_s,
+                    "wait_reason": g.wait_reason,
+                    "execution_time_s": g.execution_time_s,
+                    "end_s": g.end_s,
+                    "jerk_integral": g.jerk_integral,
+                    "min_clearance_m": num(g.result.min_clearance_m),
+                }
+                for g in self.legs
+            ],
+        }
+
     def summary(self) -> str:
         lines = [
             f"{self.status.value}: cycle {self.cycle_time_s:.3f} s, jerk "

@@ -134,42 +134,6 @@ def rapid_modules(
     return out
 
 
-def _summary(cyc: CellCycle, plan: CellPlan | CellCycle) -> dict[str, Any]:
-    d: dict[str, Any] = {
-        "kind": "cell_plan" if isinstance(plan, CellPlan) else "cell_cycle",
-        "cell": cyc.cell,
-        "status": cyc.status.value,
-        "message": cyc.message,
-        "cycle_time_s": cyc.cycle_time_s,
-        "jerk_integral": cyc.jerk_integral,
-        "robot_robot_clearance_m": cyc.cross_clearance_m,
-        "robot_robot_closest_time_s": cyc.cross_time_s,
-        "violations": list(cyc.violations),
-        "waits_s": cyc.waits_s(),
-        "legs": [
-            {
-                "robot": g.robot,
-                "leg": g.index + 1,
-                "from": g.start,
-                "to": g.goal,
-                "start_s": g.start_s,
-                "wait_s": g.wait_s,
-                "wait_reason": g.wait_reason,
-                "execution_time_s": g.execution_time_s,
-                "end_s": g.end_s,
-                "jerk_integral": g.jerk_integral,
-            }
-            for g in cyc.legs
-        ],
-        "seed": cyc.seed,
-    }
-    if isinstance(plan, CellPlan):
-        d["objective"] = plan.objective
-        d["independent_collides"] = plan.independent_collides
-        d["independent_robot_robot_clearance_m"] = plan.independent_cross_clearance_m
-    return d
-
-
 def _report(cyc: CellCycle, files: dict[str, str], title: str) -> str:
     lines = [
         f"# {title}",
@@ -232,7 +196,7 @@ def write_cell_outputs(
         files[f"{r}: ROS 2 JointTrajectory"] = f"{r}_joint_trajectory.yaml"
     for r, _ in rapid_modules(folder, cell, plan, rapid_options).items():
         files[f"{r}: RAPID module (MultiMove task, synchronised)"] = f"{r}.mod"
-    atomic_write_text(folder / "cell_plan.json", json.dumps(_summary(cyc, plan), indent=2))
+    atomic_write_text(folder / "cell_plan.json", json.dumps(plan.to_dict(), indent=2))
     files["the plan's figures, legs and waits"] = "cell_plan.json"
     if figures:
         from cloudtraj.report.figures import gantt
