@@ -134,6 +134,8 @@ class CellPlan:
     seed: int
     cell: str = ""
     timings: dict[str, float] = field(default_factory=dict)
+    #: candidates the joint search evaluated (robot-robot checks included)
+    joint_evaluations: int = 0
 
     @property
     def feasible(self) -> bool:
@@ -751,6 +753,7 @@ def _finish(
         "independent_cross_clearance_m": indep_clear,
         "violations": tuple(viol),
         "evaluations": joint.evaluations + sum(p.evaluations for p in joint.problems),
+        "joint_evaluations": joint.evaluations,
         "seed": seed,
         "cell": cell.name,
     }

@@ -480,36 +480,27 @@ class MultiCell:
         precise : bool — False: eq. 6.6's boxes alone.
         """
         qs = self._joints(q)
-        N = len(qs[0])
-        coll = np.zeros(N, dtype=np.bool_)
-        clear = np.full(N, np.inf)
-        pairs: list[tuple[str, str] | None] = [None] * N
-        for r, qa in zip(self.arms, qs, strict=True):
-            rep = self.arms[r].check(qa, precise)
-            hit = np.asarray(rep.collision, dtype=np.bool_)
-            closer = rep.clearance_m < clear
-            for i in np.flatnonzero(hit & (closer | ~coll)):
-                a, b = rep.pairs[int(i)] or ("?", "?")
-                pairs[int(i)] = (f"{r}/{a}", b if b in self._machine_names else f"{r}/{b}")
-            coll |= hit
-            clear = np.minimum(clear, rep.clearance_m)
-        model = self.cross_model
+        reps = []
+        for arm, qa in zip(self.arms.values(), qs, strict=True):
+            reps.append(arm.check_frames(arm.robot.link_frames(qa, arm.base), precise))
         poses = self.body_poses(qs)
-        if precise:  # bodies whose bounding spheres are provably apart need no check
-            _, bound = self.cross_sweeps(poses, 1)
-            rows = np.flatnonzero(bound < model.margin + model.tolerance)
-            cross_clear = np.minimum(bound, model.max_distance)
-        else:
-            rows = np.arange(N)
-            cross_clear = np.full(N, np.inf)
-        cross = model.check(poses, precise=precise, rows=rows)
-        cross_clear[rows] = cross.clearance_m
-        for k, i in enumerate(rows):
-            if cross.collision[k] and cross.clearance_m[k] < clear[i]:
-                pairs[int(i)] = cross.pair_names(k)
-        coll[rows] |= cross.collision
-        clear = np.minimum(clear, cross_clear)
-        return MultiCheck(coll, clear, cross_clear, pairs)
+        reps.append(self.cross_model.check(poses, precise=precise))
+        clear_all = np.stack([np.asarray(r.clearance_m) for r in reps])  # (arms + 1, N)
+        coll = np.logical_or.reduce([np.asarray(r.collision) for r in reps])
+        who = np.argmin(clear_all, axis=0)
+        pairs: list[tuple[str, str] | None] = [None] * len(coll)
+        names = list(self.arms)
+        for i in np.flatnonzero(coll):  # the closest colliding pair, named in the cell
+            k = int(who[i])
+            if not reps[k].collision[i]:  # the least clearance is not below the margin there
+                k = next(j for j, r in enumerate(reps) if r.collision[i])
+            a, b = reps[k].pair_names(int(i))
+            if k < len(names):
+                r = names[k]
+                pairs[int(i)] = (f"{r}/{a}", b if b in self._machine_names else f"{r}/{b}")
+            else:
+                pairs[int(i)] = (a, b)
+        return MultiCheck(coll, clear_all.min(axis=0), np.asarray(reps[-1].clearance_m), pairs)
 
     @cached_property
     def _machine_names(self) -> frozenset[str]:
