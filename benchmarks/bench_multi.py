@@ -110,7 +110,7 @@ def check_rate() -> None:
 
 def _three(spec: dict) -> dict:
     s = copy.deepcopy(spec)
-    s["name"] = "Triple sand-core cell (twin cell + R3 at M4)"
+    s["name"] = "Triple sand-core cell (the twin cell, and R3 sharing M4, with its bench M6)"
     s["robots"].append(
         {
             "name": "R3",
@@ -121,7 +121,7 @@ def _three(spec: dict) -> dict:
     s["machines"].append(
         {
             "name": "M6",
-            "pose": {"xyz": [-3.9, 1.6, 0.0], "rpy_deg": [0, 0, 60]},
+            "pose": {"xyz": [-3.30, 2.09, 0.0], "rpy_deg": [0, 0, -145]},
             "geometry": [
                 {"name": "table", "box": {"size": [0.7, 0.6, 0.1], "pose": {"xyz": [0, 0, 0.9]}}},
                 {
@@ -136,7 +136,7 @@ def _three(spec: dict) -> dict:
         {**copy.deepcopy(m4), "name": "R3.M4", "robot": "R3"},
         {
             "name": "R3.M6", "robot": "R3", "machine": "M6",
-            "tcp": {"xyz": [-3.9, 1.6, 0.95], "rpy_deg": [0, 180, 150.0]},
+            "tcp": {"xyz": [-3.30, 2.09, 0.95], "rpy_deg": [0, 180, 125.0]},
             "approach": [0, 0, 0.05],
         },
     ]  # fmt: skip
