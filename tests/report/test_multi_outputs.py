@@ -99,3 +99,23 @@ def test_cli_plan_cell_and_cycle_bad_input_exit_2_and_write_nothing(tmp_path: Pa
         err = capsys.readouterr().err
         assert "error:" in err and "Traceback" not in err
         assert not out.exists()
+
+
+def test_cli_refuses_a_bad_multi_robot_file_naming_the_field(tmp_path: Path, capsys) -> None:
+    from importlib import resources
+
+    import yaml
+
+    ref = resources.files("cloudtraj.workcell") / "data" / "twin_cell.yaml"
+    data = yaml.safe_load(ref.read_text(encoding="utf-8"))
+    data["robots"][1]["base"]["xyz"] = [0.2, 0.1, 0.0]  # on top of R1's base
+    cell = tmp_path / "cell.yaml"
+    cell.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as e:
+        main(["plan-cell", str(cell), "--task", "R1:R1.M4-R1.M1", "--task", "R2:R2.M5-R2.M2",
+              "--out", str(out)])  # fmt: skip
+    assert e.value.code == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "robots[1].base" in err and "overlaps" in err and str(cell) in err
+    assert not out.exists()
