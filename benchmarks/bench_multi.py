@@ -115,7 +115,7 @@ def _three(spec: dict) -> dict:
         {
             "name": "R3",
             "model": "irb6640",
-            "base": {"xyz": [-2.6, 2.9, 0.0], "rpy_deg": [0, 0, -60]},
+            "base": {"xyz": [-2.9, 0.4, 0.0], "rpy_deg": [0, 0, 35]},
         }
     )
     s["machines"].append(
