@@ -118,7 +118,9 @@ def test_multicell_check_combines_machines_self_and_other_robot(
 def test_swept_samples_bound_the_motion_between_them(twin: MultiCell, ref: CrossReference) -> None:
     """A check of coarse samples with the sweeps bounds the clearance of the whole motion
     from below: its least swept clearance is at most the brute-force least clearance of
-    samples ten times finer (and so clear there whenever it says clear)."""
+    samples ten times finer (and so clear there whenever it says clear). Exact clearances
+    below the margin too (``exact=True``): without it a colliding sample's is an upper
+    bound, as documented."""
     from cloudtraj.planning.multi import cross_check
     from cloudtraj.trajectory.profiles import Quintic
 
@@ -129,7 +131,7 @@ def test_swept_samples_bound_the_motion_between_them(twin: MultiCell, ref: Cross
         ends = _toward(twin, 2, seed=100 + case)
         trajs = [Quintic(ends[r][0], ends[r][1], 1.0 + 0.5 * rng.random()) for r in ("R1", "R2")]
         delays = np.array([[0.0, 0.4 * rng.random()]])
-        coarse = cross_check(twin, trajs, delays, 0.04)
+        coarse = cross_check(twin, trajs, delays, 0.04, exact=True)
         M = float(coarse["makespan"][0])
         t = np.linspace(0.0, M, int(np.ceil(M / 0.004)) + 1)
         q = {r: trajs[i].sample(t - delays[0, i]).q for i, r in enumerate(("R1", "R2"))}

@@ -60,57 +60,6 @@ def plan(
 ) -> PlanResult: ...
 
 
-def problems_for(
-    cell: Any,
-    q0: Array,
-    q1: Array,
-    profile: str,
-    n_via: int,
-    alpha: float,
-    opts: PlanOptions,
-) -> tuple[PlanProblem, PlanProblem | None]:
-    """The search problem of one transfer q0 -> q1 (n,) rad, as :func:`plan` builds it, and
-    for the B-spline the sextic problem of its warm start (else None)."""
-    # via-point box around the lead points of the start, the goal and the joint-space line
-    s = np.linspace(0, 1, 11)[:, None]
-    line = cell.lead_point(q0 + s * (q1 - q0), opts.lead)
-    box = np.stack([line.min(0) - opts.via_margin, line.max(0) + opts.via_margin])
-    box[0, 2] = max(box[0, 2], 0.2)
-    lim = cell.robot.limits
-    dq = np.abs(q1 - q0)
-    T_ref = float(
-        np.max(np.maximum(1.875 * dq / lim.velocity, np.sqrt(5.7735 * dq / lim.acceleration)))
-    )
-    p = n_via_for(profile, n_via)
-    w_max = opts.w_max or max(8.0 * max(T_ref, 0.5) / (p + 1), 4 * opts.w_min)
-    problem = PlanProblem(
-        cell,
-        q0,
-        q1,
-        profile=profile,
-        n_via=n_via,
-        alpha=alpha,
-        dt=opts.dt,
-        lead=opts.lead,
-        via_box=box,
-        w_bounds=(opts.w_min, w_max),
-        precise=opts.precise,
-        collision=opts.collision,
-        orientation=opts.orientation,
-        path_step=opts.path_step,
-        via_space=opts.resolved_via_space(profile),
-    )
-    sub = None
-    if profile == "bspline":
-        sub = PlanProblem(
-            cell, q0, q1, profile="sextic-via", n_via=1, alpha=alpha, dt=opts.dt,
-            lead=opts.lead, via_box=box, w_bounds=(opts.w_min, w_max * (p + 1) / 2),
-            precise=opts.precise, collision=opts.collision, orientation=opts.orientation,
-            path_step=opts.path_step,
-        )  # fmt: skip
-    return problem, sub
-
-
 def plan(
     cell: Workcell | PlanRequest,
     start: str | ArrayLike | None = None,
@@ -187,6 +136,57 @@ def plan(
             options=PlanOptions() if options is None else options,
         )
     return _plan(request, progress, usable_processes(processes), t_wall)
+
+
+def problems_for(
+    cell: Any,
+    q0: Array,
+    q1: Array,
+    profile: str,
+    n_via: int,
+    alpha: float,
+    opts: PlanOptions,
+) -> tuple[PlanProblem, PlanProblem | None]:
+    """The search problem of one transfer q0 -> q1 (n,) rad, as :func:`plan` builds it, and
+    for the B-spline the sextic problem of its warm start (else None)."""
+    # via-point box around the lead points of the start, the goal and the joint-space line
+    s = np.linspace(0, 1, 11)[:, None]
+    line = cell.lead_point(q0 + s * (q1 - q0), opts.lead)
+    box = np.stack([line.min(0) - opts.via_margin, line.max(0) + opts.via_margin])
+    box[0, 2] = max(box[0, 2], 0.2)
+    lim = cell.robot.limits
+    dq = np.abs(q1 - q0)
+    T_ref = float(
+        np.max(np.maximum(1.875 * dq / lim.velocity, np.sqrt(5.7735 * dq / lim.acceleration)))
+    )
+    p = n_via_for(profile, n_via)
+    w_max = opts.w_max or max(8.0 * max(T_ref, 0.5) / (p + 1), 4 * opts.w_min)
+    problem = PlanProblem(
+        cell,
+        q0,
+        q1,
+        profile=profile,
+        n_via=n_via,
+        alpha=alpha,
+        dt=opts.dt,
+        lead=opts.lead,
+        via_box=box,
+        w_bounds=(opts.w_min, w_max),
+        precise=opts.precise,
+        collision=opts.collision,
+        orientation=opts.orientation,
+        path_step=opts.path_step,
+        via_space=opts.resolved_via_space(profile),
+    )
+    sub = None
+    if profile == "bspline":
+        sub = PlanProblem(
+            cell, q0, q1, profile="sextic-via", n_via=1, alpha=alpha, dt=opts.dt,
+            lead=opts.lead, via_box=box, w_bounds=(opts.w_min, w_max * (p + 1) / 2),
+            precise=opts.precise, collision=opts.collision, orientation=opts.orientation,
+            path_step=opts.path_step,
+        )  # fmt: skip
+    return problem, sub
 
 
 def _plan(

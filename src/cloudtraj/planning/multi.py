@@ -42,9 +42,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj.errors import InputError
-from cloudtraj.planning.api import PlanOptions, plan, problems_for
+from cloudtraj.planning.api import plan, problems_for
 from cloudtraj.planning.parallel import usable_processes
 from cloudtraj.planning.problem import CONSTRAINTS, PlanProblem
+from cloudtraj.planning.request import PlanOptions
 from cloudtraj.planning.result import PlanResult
 from cloudtraj.planning.verify import Verification, verify_profile
 from cloudtraj.status import Status

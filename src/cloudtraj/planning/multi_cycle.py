@@ -29,9 +29,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj.errors import InputError, NoPlanError
-from cloudtraj.planning.api import PlanOptions
 from cloudtraj.planning.multi import FAST_OPTIONS, Task, _plan_alone, swept_samples
 from cloudtraj.planning.parallel import usable_processes
+from cloudtraj.planning.request import PlanOptions
 from cloudtraj.planning.result import PlanResult
 from cloudtraj.status import Status
 from cloudtraj.trajectory.piecewise import PiecewisePolynomial
