@@ -63,6 +63,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from cloudtraj import _threads
 from cloudtraj._validate import positive_float
 from cloudtraj.errors import InputError
 from cloudtraj.geometry.pointcloud import PointCloud
@@ -733,7 +734,7 @@ class CollisionModel:
                 self._t_soff, self._start, self._t_poff, self._tpts,
                 self._spts, self._nd_sph, self._nd_tab, self._root,
             )  # fmt: skip
-            threads = _threads()
+            threads = _threads.threads()
             if threads > 1 and n >= 4096:
                 # The kernel releases the GIL; configurations are independent, so chunks
                 # run on several cores and give the same bits as one call.
@@ -789,20 +790,6 @@ class CollisionModel:
             body_names=self.body_names,
             obstacle_names=self.obstacle_names,
         )
-
-
-def _threads() -> int:
-    """Threads for large checks: CLOUDTRAJ_THREADS, else the usable cores (at most 8)."""
-    env = os.environ.get("CLOUDTRAJ_THREADS")
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            return 1
-    try:
-        return max(1, min(8, len(os.sched_getaffinity(0))))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, min(8, os.cpu_count() or 1))
 
 
 _positive = positive_float

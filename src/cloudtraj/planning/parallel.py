@@ -49,7 +49,7 @@ def _recv(conn: Any) -> Any:
 
 def usable_processes(requested: int | None = None) -> int:
     """Processes for one plan: ``requested``, else the allowed cores (see the module)."""
-    from cloudtraj.geometry.collision import _threads
+    from cloudtraj._threads import threads as _threads
 
     if requested is not None and (int(requested) != requested or requested < 1):
         raise InputError("must be a whole number >= 1", field="processes", value=requested)
