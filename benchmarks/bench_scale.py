@@ -51,7 +51,8 @@ import yaml  # noqa: E402
 from bench_collision import configurations  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-import cloudtraj.geometry.collision as col  # noqa: E402
+import cloudtraj.geometry.collision.build as col  # noqa: E402
+from cloudtraj.geometry.collision import Query  # noqa: E402
 from cloudtraj.workcell.cell import Workcell  # noqa: E402
 
 # Measured in issue 19 with the build before it (Workcell.from_yaml + first check).
@@ -60,7 +61,7 @@ ISSUE_OLD_CHECKS = {0.05: 70_097, 0.03: 44_985, 0.02: 32_064, 0.015: 24_811, 0.0
 
 
 def kdtree_target_init(self, pts, h, pad):  # type: ignore[no-untyped-def]
-    """``_Target.__init__`` before issue 19: one KD-tree query per grid node."""
+    """``Target.__init__`` (collision.build) before issue 19: one KD-tree query per grid node."""
     lo = pts.min(axis=0)
     hi = pts.max(axis=0)
     self.box = np.stack([lo, hi])
@@ -95,7 +96,7 @@ def kdtree_target_init(self, pts, h, pad):  # type: ignore[no-untyped-def]
     np.cumsum(counts, out=start[1:])
     self.start = start
     # ... then the buckets in today's layout, which the check kernel reads
-    self.points, self.start = col._buckets(pts, origin, dims, h)
+    self.points, self.start = col.buckets(pts, origin, dims, h)
 
 
 def cpu_best_of(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
@@ -151,22 +152,23 @@ def main() -> None:
         P = cell.body_poses(Q)
         r = model.check(P)
         assert np.array_equal(r.clearance_m, cell.collision_model.check(P).clearance_m)
-        rate = len(Q) / cpu_best_of(lambda m=model, p=P: m.check(p, validate=False), 3)
+        rate = len(Q) / cpu_best_of(lambda m=model, p=P: m.query(p, Query(validate=False)), 3)
         verdict = len(Q) / cpu_best_of(
-            lambda m=model, p=P: m.check(p, validate=False, at_least=m.margin, exact=False), 3
+            lambda m=model, p=P: m.query(p, Query(validate=False, at_least=m.margin, exact=False)),
+            3,
         )
         mem = model.memory
-        grid_ours = cell.collision_model._grid
+        grid_ours = cell.collision_model.to_arrays()["targets.grid"]
         del cell, cell2, model
         if sp >= a.old_down_to - 1e-12:
             os.environ["CLOUDTRAJ_NO_CACHE"] = "1"
-            new_init = col._Target.__init__
-            col._Target.__init__ = kdtree_target_init  # type: ignore[method-assign]
+            new_init = col.Target.__init__
+            col.Target.__init__ = kdtree_target_init  # type: ignore[method-assign]
             try:
                 t_old, cold, _ = build(path)
-                same = np.array_equal(cold.collision_model._grid, grid_ours)
+                same = np.array_equal(cold.collision_model.to_arrays()["targets.grid"], grid_ours)
             finally:
-                col._Target.__init__ = new_init  # type: ignore[method-assign]
+                col.Target.__init__ = new_init  # type: ignore[method-assign]
             old = f"{t_old:7.1f} s  {'=' if same else '!'}"
             del cold
         else:

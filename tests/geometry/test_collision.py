@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from cloudtraj import PointCloud
 from cloudtraj.errors import InputError
-from cloudtraj.geometry.collision import CollisionModel
+from cloudtraj.geometry.collision import CollisionModel, Query
 
 
 def _pose(rng: np.random.Generator, lo: float, hi: float) -> np.ndarray:
@@ -186,6 +186,58 @@ def test_input_validation() -> None:
         CollisionModel([("m", np.zeros((3, 3)))], bodies)
 
 
+def test_check_is_the_default_query() -> None:
+    """check() is query() with the default Query (and its precise/exact options), to the
+    bit; a query's options are validated."""
+    rng, obstacles, bodies, margin, model, poses, checked = _scene_model(7, 120)
+    for precise in (True, False):
+        for exact in (True, False):
+            a = model.check(poses, precise, exact)
+            b = model.query(poses, Query(precise=precise, exact=exact))
+            for f in ("collision", "clearance_m", "pair", "aabb_collision"):
+                np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+            assert a.precise is b.precise is precise
+    with pytest.raises(InputError, match="at_least must be >= the margin"):
+        model.query(poses, Query(at_least=margin - 0.01))
+    with pytest.raises(InputError, match="rigid"):
+        model.query(poses * 2.0, Query())
+    # validate=False takes the poses as given (the caller vouches for them)
+    fast = model.query(poses, Query(validate=False))
+    np.testing.assert_array_equal(fast.clearance_m, model.check(poses).clearance_m)
+
+
+def test_threads_give_the_same_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A large check split over threads (CLOUDTRAJ_THREADS) answers as one thread does."""
+    rng, obstacles, bodies, margin, model, poses, checked = _scene_model(5, 5000)
+    sweep = rng.uniform(0.0, 0.05, (len(poses), len(checked)))
+    rows = rng.integers(0, len(poses), 4500)
+    spec = Query(sweep=sweep, rows=rows, exact=False, at_least=margin + 0.03)
+    monkeypatch.setenv("CLOUDTRAJ_THREADS", "1")
+    one = [model.check(poses), model.query(poses, spec)]
+    monkeypatch.setenv("CLOUDTRAJ_THREADS", "3")
+    three = [model.check(poses), model.query(poses, spec)]
+    for a, b in zip(one, three, strict=True):
+        assert a.collision.any() and not a.collision.all()
+        for f in ("collision", "clearance_m", "pair", "aabb_collision"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    monkeypatch.setenv("CLOUDTRAJ_THREADS", "many")
+    with pytest.raises(InputError, match="CLOUDTRAJ_THREADS.*'many'"):
+        model.check(poses[:3])
+
+
+def test_pair_bodies_name_the_source_of_each_motion() -> None:
+    """pair_bodies: (source body, target body or -1) per checked pair; of a self pair the
+    body with fewer points is the source."""
+    big, small = PointCloud.box([0.4, 0.4, 0.4], 0.02), PointCloud.box([0.1, 0.1, 0.1], 0.05)
+    model = CollisionModel(
+        [("m", small)], [("big", big), ("small", small)], self_pairs=[(0, 1)], resolution=0.05
+    )
+    assert model.checked_pairs == [("big", "m"), ("small", "m"), ("big", "small")]
+    assert model.pair_bodies.tolist() == [[0, -1], [1, -1], [1, 0]]
+    assert model.pair_motion.tolist() == [0, 1, 2]
+    assert not model.pair_bodies.flags.writeable and not model.pair_inflation.flags.writeable
+
+
 def _pair_distances(obstacles, bodies, checked, poses):
     """(N, P) exact distance of every checked pair (cdist), in checked_pairs order."""
     out = np.empty((len(poses), len(checked)))
@@ -204,40 +256,42 @@ def test_sweep_against_brute_force(seed: int) -> None:
     """With a per-pair sweep every answer refers to min_p (d_p - sweep_p), exactly as the
     module's guarantees say; the cheap boxes (exact_boxes=False) change nothing else."""
     rng, obstacles, bodies, margin, model, poses, checked = _scene_model(100 + seed, 150)
-    assert [(a, j) for a, j, _ in checked] == [
-        (int(p[3]), int(p[4]) - (len(obstacles) if p[2] >= 0 else 0)) for p in model._pairs
-    ]
+    assert [(bodies[a][0], (bodies if s else obstacles)[j][0]) for a, j, s in checked] == (
+        model.checked_pairs
+    )
     D = _pair_distances(obstacles, bodies, checked, poses)
     sweep = rng.uniform(0.0, 0.1, D.shape) * (rng.random(D.shape) < 0.7)
     swept = (D - sweep).min(axis=1)
     for boxes in (True, False):
-        rep = model.check(poses, sweep=sweep, exact_boxes=boxes)
+        rep = model.query(poses, Query(sweep=sweep, exact_boxes=boxes))
         np.testing.assert_array_equal(rep.collision, swept < margin)
         exact = swept < model.exact_band
         np.testing.assert_allclose(rep.clearance_m[exact], swept[exact], rtol=0, atol=1e-12)
         err = rep.clearance_m - np.minimum(swept, model.max_distance)
         assert err.min() >= -1e-9 and err.max() <= model.tolerance
         # "at least the margin" with an early stop: the verdict is unchanged
-        fast = model.check(poses, sweep=sweep, exact=False, at_least=margin, exact_boxes=boxes)
+        fast = model.query(
+            poses, Query(sweep=sweep, exact=False, at_least=margin, exact_boxes=boxes)
+        )
         np.testing.assert_array_equal(fast.collision, swept < margin)
         assert np.all(fast.clearance_m[~fast.collision] >= margin)
         # some rows, out of order and repeated, checked in place: the same answers
         rows = rng.integers(0, len(poses), 40)
-        sub = model.check(poses, sweep=sweep, exact_boxes=boxes, rows=rows)
+        sub = model.query(poses, Query(sweep=sweep, exact_boxes=boxes, rows=rows))
         np.testing.assert_array_equal(sub.collision, swept[rows] < margin)
         ok = exact[rows]
         np.testing.assert_allclose(sub.clearance_m[ok], swept[rows][ok], rtol=0, atol=1e-12)
         np.testing.assert_array_equal(sub.clearance_m, rep.clearance_m[rows])
     with pytest.raises(InputError, match="rows"):
-        model.check(poses, rows=[0, len(poses)])
+        model.query(poses, Query(rows=[0, len(poses)]))
     # zero sweep is no sweep
     plain = model.check(poses)
-    zero = model.check(poses, sweep=np.zeros_like(D))
+    zero = model.query(poses, Query(sweep=np.zeros_like(D)))
     np.testing.assert_array_equal(plain.clearance_m, zero.clearance_m)
     with pytest.raises(InputError, match="sweep"):
-        model.check(poses, sweep=-sweep - 1e-3)
+        model.query(poses, Query(sweep=-sweep - 1e-3))
     with pytest.raises(InputError, match="sweep"):
-        model.check(poses, sweep=sweep[:, :1])
+        model.query(poses, Query(sweep=sweep[:, :1]))
 
 
 def test_pair_steps_bound_the_motion_of_every_point() -> None:
@@ -262,11 +316,11 @@ def test_pair_steps_bound_the_motion_of_every_point() -> None:
     np.testing.assert_array_equal(per_motion[:, model.pair_motion], S)
     # a sweep given per motion is the same as the same sweep given per pair
     sw = np.vstack([per_motion, per_motion[-1:]])
-    a = model.check(poses, sweep=sw[:, model.pair_motion])
-    b = model.check(poses, sweep=sw, sweep_per_motion=True)
+    a = model.query(poses, Query(sweep=sw[:, model.pair_motion]))
+    b = model.query(poses, Query(sweep=sw, sweep_per_motion=True))
     np.testing.assert_array_equal(a.clearance_m, b.clearance_m)
     np.testing.assert_array_equal(a.pair, b.pair)
-    for p, (a, j) in enumerate(model._pairs[:, [0, 2]]):
+    for p, (a, j) in enumerate(model.pair_bodies):
         src, tgt = int(a), int(j)
         X = bodies[src][1].points
         for k in range(n - 1):
@@ -281,7 +335,7 @@ def test_pair_steps_bound_the_motion_of_every_point() -> None:
     moved[1:] = moved[0]
     moved[1:, :, 0, 3] += 0.01 * np.arange(1, n)[:, None]
     S = model.pair_steps(moved)
-    obstacle_pairs_idx = model._pairs[:, 2] < 0
+    obstacle_pairs_idx = model.pair_bodies[:, 1] < 0
     np.testing.assert_allclose(S[:, obstacle_pairs_idx], 0.01, atol=1e-8)
     np.testing.assert_allclose(S[:, ~obstacle_pairs_idx], 0.0, atol=1e-8)
 
@@ -310,7 +364,7 @@ def test_motion_deltas_bound_the_displacement_from_the_reference() -> None:
     for e in range(N):
         k = pair_of[e]
         np.testing.assert_array_equal(D[e], model.pair_steps(np.stack([ref[k], poses[e]]))[0])
-        for p, (a, j) in enumerate(model._pairs[:, [0, 2]]):
+        for p, (a, j) in enumerate(model.pair_bodies):
             src, tgt = int(a), int(j)
             M0, M1 = ref[k, src], poses[e, src]
             if tgt >= 0:
@@ -327,7 +381,7 @@ def test_motion_deltas_bound_the_displacement_from_the_reference() -> None:
     shifted = ref.copy()
     shifted[:, :, 1, 3] += 0.03
     D = model.motion_deltas(ref, shifted, np.arange(K))
-    world = model._pairs[:, 2] < 0
+    world = model.pair_bodies[:, 1] < 0
     np.testing.assert_allclose(D[:, world], 0.03, atol=1e-8)
     np.testing.assert_allclose(D[:, ~world], 0.0, atol=1e-8)
     with pytest.raises(InputError, match="reference_rows"):

@@ -45,13 +45,14 @@ def poses(n: int, seed: int = 7) -> np.ndarray:
 
 
 def same(m1: CollisionModel, m2: CollisionModel) -> None:
-    v1, v2 = vars(m1), vars(m2)
+    v1, v2 = m1.to_arrays(), m2.to_arrays()
     assert set(v1) == set(v2)
     for k in v1:
-        if isinstance(v1[k], np.ndarray):
-            assert v1[k].dtype == v2[k].dtype and np.array_equal(v1[k], v2[k]), k
-        else:
-            assert v1[k] == v2[k] and type(v1[k]) is type(v2[k]), k
+        assert v1[k].dtype == v2[k].dtype and v1[k].shape == v2[k].shape, k
+        assert np.array_equal(v1[k], v2[k]), k
+    assert (m1.body_names, m1.obstacle_names) == (m2.body_names, m2.obstacle_names)
+    for f in ("margin", "resolution", "max_distance", "tolerance", "exact_band"):
+        assert getattr(m1, f) == getattr(m2, f) and type(getattr(m1, f)) is float, f
     T = poses(300)
     r1, r2 = m1.check(T), m2.check(T)
     assert r1.collision.any() and not r1.collision.all()  # the comparison has teeth
@@ -122,10 +123,29 @@ def _rewrite(path: Path, edit) -> None:  # noqa: ANN001
         np.savez(fh, **d)
 
 
+def _largest(d: dict) -> str:
+    """The file's largest array (a distance grid)."""
+    return max((k for k in d if k != "meta"), key=lambda k: d[k].nbytes)
+
+
 def _flip_grid_byte(d: dict) -> None:
-    g = d["a__grid"].copy()
+    k = _largest(d)
+    g = d[k].copy().reshape(-1).view(np.uint8)
     g[len(g) // 2] ^= 1
-    d["a__grid"] = g
+    d[k] = g.view(d[k].dtype).reshape(d[k].shape)
+
+
+def _drop_array(d: dict) -> None:
+    d.pop(sorted(k for k in d if k != "meta")[0])
+
+
+def _retype_grid(d: dict) -> None:
+    k = _largest(d)
+    d[k] = d[k].astype(np.int16)
+
+
+def _object_grid(d: dict) -> None:
+    d[_largest(d)] = np.array([None], dtype=object)
 
 
 def _meta(key: str, value):  # noqa: ANN001, ANN202
@@ -146,13 +166,10 @@ def _meta(key: str, value):  # noqa: ANN001, ANN202
         (lambda p: _rewrite(p, _meta("version", 999)), "format version 999"),
         (lambda p: _rewrite(p, _meta("key", "0" * 64)), "key differs"),
         (lambda p: _rewrite(p, _meta("magic", "something else")), "not a cloudtraj"),
-        (lambda p: _rewrite(p, lambda d: d.pop("a__tpts")), "missing"),
+        (lambda p: _rewrite(p, _drop_array), "missing"),
         (lambda p: _rewrite(p, lambda d: d.update(a__extra=np.zeros(3, np.int32))), "extra"),
-        (lambda p: _rewrite(p, lambda d: d.update(a__grid=d["a__grid"].astype(np.int16))), "dtype"),
-        (
-            lambda p: _rewrite(p, lambda d: d.update(a__grid=np.array([None], dtype=object))),
-            "pickle",
-        ),
+        (lambda p: _rewrite(p, _retype_grid), "dtype"),
+        (lambda p: _rewrite(p, _object_grid), "pickle"),
     ],
 )
 def test_spoilt_file_is_ignored_and_rebuilt(cdir: Path, spoil, why: str) -> None:  # noqa: ANN001
@@ -231,3 +248,32 @@ def test_cli_refuses_a_grid_over_the_memory_bound(
     assert "nodes" in res.output and "100,000 bytes" in res.output
     assert "CLOUDTRAJ_MAX_GRID_BYTES" in res.output and "Traceback" not in res.output
     assert files(cdir) == [] and not (tmp_path / "o").exists()
+
+
+def test_from_arrays_round_trips_and_refuses_what_no_build_holds() -> None:
+    a, kw = args()
+    built = CollisionModel(*a, **kw)
+    arrays = built.to_arrays()
+    same(CollisionModel.from_arrays(arrays), built)
+    from cloudtraj.errors import InputError
+
+    missing = dict(arrays)
+    missing.pop("targets.grid")
+    with pytest.raises(InputError, match=r"missing \['targets.grid'\]"):
+        CollisionModel.from_arrays(missing)
+    with pytest.raises(InputError, match=r"extra \['x'\]"):
+        CollisionModel.from_arrays({**arrays, "x": np.zeros(1)})
+    with pytest.raises(InputError, match="targets.grid must be 1-d uint8"):
+        CollisionModel.from_arrays({**arrays, "targets.grid": arrays["targets.grid"].astype(int)})
+    with pytest.raises(InputError, match="body_names must be 1-d str"):
+        CollisionModel.from_arrays({**arrays, "body_names": np.zeros(2)})
+
+
+def test_the_key_is_of_the_arguments_however_given() -> None:
+    (obstacles, bodies), kw = args()
+    k = mc.model_key(obstacles, bodies, **kw)
+    assert k == mc.model_key(obstacles=obstacles, bodies=bodies, **kw)
+    assert k == mc.model_key(obstacles, bodies, kw["self_pairs"], None, 0.02, 0.04)
+    assert k != mc.model_key(obstacles, bodies, **{**kw, "margin": 0.03})
+    with pytest.raises(TypeError):
+        mc.model_key(obstacles, bodies, spacing=0.1)

@@ -8,7 +8,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from cloudtraj.errors import InputError
-from cloudtraj.geometry.collision import CollisionModel, _Target
+from cloudtraj.geometry.collision import CollisionModel
+from cloudtraj.geometry.collision.build import Target
 from cloudtraj.geometry.pointcloud import PointCloud
 
 LEVELS = 255
@@ -44,7 +45,7 @@ def clouds(rng: np.random.Generator) -> dict[str, np.ndarray]:
 @pytest.mark.parametrize("h, pad", [(0.02, 0.1), (0.03, 0.25), (0.011, 0.07)])
 def test_grid_bit_identical_to_kdtree(rng: np.random.Generator, h: float, pad: float) -> None:
     for name, pts in clouds(rng).items():
-        t = _Target(np.ascontiguousarray(pts, dtype=np.float64), h, pad)
+        t = Target(np.ascontiguousarray(pts, dtype=np.float64), h, pad)
         ref = kdtree_grid(pts, h, pad)
         assert t.grid.shape == ref.shape, name
         bad = int((t.grid != ref).sum())

@@ -276,13 +276,13 @@ def test_near_candidate_proofs_change_no_bit(cell, monkeypatch):
     P.cheap_first = False  # every candidate gets the collision test
     model = cell.collision_model
     checked = []
-    real_check = type(model).check
+    real_query = type(model).query
 
-    def counting(self, poses, *a, rows=None, **k):
-        checked.append(len(poses) if rows is None else len(rows))
-        return real_check(self, poses, *a, rows=rows, **k)
+    def counting(self, poses, spec):
+        checked.append(len(poses) if spec.rows is None else len(spec.rows))
+        return real_query(self, poses, spec)
 
-    monkeypatch.setattr(type(model), "check", counting)
+    monkeypatch.setattr(type(model), "query", counting)
     rng = np.random.default_rng(3)
     seeds = P.seeds()
     r0 = P.evaluate(seeds)

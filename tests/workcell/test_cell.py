@@ -12,6 +12,7 @@ import yaml
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
+from cloudtraj.geometry.collision import Query
 from cloudtraj.geometry.pointcloud import PointCloud
 from cloudtraj.trajectory.profiles import Quintic, TwoQuintics
 from cloudtraj.workcell.cell import Workcell
@@ -420,7 +421,7 @@ def test_sweeps_bound_the_motion_of_self_pairs(cell):
     st = model.pair_steps(P)
     zero = np.zeros((1, st.shape[1]))
     sw = 0.5 * np.maximum(np.vstack([zero, st]), np.vstack([st, zero]))
-    assert model.check(P, sweep=sw).collision.any()
+    assert model.query(P, Query(sweep=sw)).collision.any()
 
 
 # ---------------------------------------------------------------- 3. tool moves with flange

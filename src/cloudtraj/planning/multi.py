@@ -388,6 +388,8 @@ def swept_samples(
     -------
     clearance (pop, K) m (swept), collision (pop, K) bool, pair (pop, K, 2) int codes
     """
+    from cloudtraj.geometry.collision import Query
+
     model = cell.cross_model
     pop, K = q[0].shape[:2]
     poses = [arm.body_poses(qa) for arm, qa in zip(cell.arms.values(), q, strict=True)]
@@ -398,7 +400,7 @@ def swept_samples(
     # the margin (with sweep, inflation and tolerance) skip the kernel.
     sweep, bound = cell.cross_sweeps(P, K)
     rows = np.flatnonzero(bound < model.margin + model.tolerance)
-    rep = model.check(P, sweep=sweep, validate=False, exact=exact, rows=rows)
+    rep = model.query(P, Query(sweep=sweep, validate=False, exact=exact, rows=rows))
     clear = np.minimum(bound, model.max_distance)
     clear[rows] = rep.clearance_m
     coll = np.zeros(pop * K, dtype=np.bool_)

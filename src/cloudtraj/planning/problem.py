@@ -446,14 +446,17 @@ class PlanProblem:
         K = self.path_counts(d.q_via)
         q = self._path_samples(d.traj, K)
         poses, _, sw, _, _ = self._sweeps(q, K)
+        from cloudtraj.geometry.collision import Query
+
         model = self.cell.collision_model
         # below the exact band (margin + tolerance) a clearance under `top` is exact, and
         # one at or above it means at least `top` (CollisionModel's guarantees)
         top = min(model.margin + self.NEAR_MARGIN, model.exact_band)
-        rep = model.check(
-            poses, self.precise, exact=False, at_least=top, sweep=sw, validate=False,
+        spec = Query(
+            precise=self.precise, exact=False, at_least=top, sweep=sw, validate=False,
             exact_boxes=False, sweep_per_motion=True,
         )  # fmt: skip
+        rep = model.query(poses, spec)
         # nothing is proven at a sample in contact (its clearance is only an upper bound)
         low = np.where(rep.collision, -np.inf, np.minimum(rep.clearance_m, top))
         self._near = _Near(key, poses, sw, low)
@@ -564,19 +567,23 @@ class PlanProblem:
         at_least: float | Array | None = None,
     ) -> Any:
         """The search's question to the kernel: is each row at least the margin plus its
-        per-motion ``sweep`` clear? (``at_least``: as in ``CollisionModel.check``, default
+        per-motion ``sweep`` clear? (``at_least``: as in ``collision.Query``, default
         the margin.)"""
+        from cloudtraj.geometry.collision import Query
+
         model = self.cell.collision_model
-        return model.check(
+        return model.query(
             poses,
-            self.precise,
-            exact=False,
-            at_least=model.margin if at_least is None else at_least,
-            sweep=sweep,
-            validate=False,
-            exact_boxes=False,
-            sweep_per_motion=True,
-            rows=rows,
+            Query(
+                precise=self.precise,
+                exact=False,
+                at_least=model.margin if at_least is None else at_least,
+                sweep=sweep,
+                validate=False,
+                exact_boxes=False,
+                sweep_per_motion=True,
+                rows=rows,
+            ),
         )
 
     def _unswept(

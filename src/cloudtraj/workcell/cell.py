@@ -631,9 +631,11 @@ class Workcell:
     ) -> Any:
         """Like :meth:`check` on precomputed ``robot.link_frames(q, base)`` (N, n + 2, 4, 4);
         returns the geometry layer's CollisionReport (no pair names). ``at_least``: see
-        :meth:`cloudtraj.geometry.collision.CollisionModel.check`."""
-        return self.collision_model.check(
-            frames[:, self.body_frames], precise=precise, exact=exact, at_least=at_least
+        :class:`cloudtraj.geometry.collision.Query`."""
+        from cloudtraj.geometry.collision import Query
+
+        return self.collision_model.query(
+            frames[:, self.body_frames], Query(precise=precise, exact=exact, at_least=at_least)
         )
 
     def __repr__(self) -> str:
