@@ -1,4 +1,5 @@
-"""File helpers shared by every layer: YAML validated by pydantic, and atomic writes."""
+"""File helpers shared by every layer: YAML validated by pydantic, atomic writes, and the
+package's own data files (:func:`packaged_file`)."""
 
 from __future__ import annotations
 
@@ -126,3 +127,30 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write bytes atomically (temporary file, then rename)."""
     with atomic_open(path, "wb") as fh:
         fh.write(data)
+
+
+@contextlib.contextmanager
+def packaged_file(package: str, name: str) -> Iterator[Path]:
+    """The data file ``cloudtraj/<package>/data/<name>`` as a real path, for the ``with``
+    block (``importlib.resources``: it also works from a zipped install, where the file is
+    extracted for the block).
+
+    Parameters
+    ----------
+    package : str
+        The subpackage that holds the ``data`` folder: ``"robot"`` or ``"workcell"``.
+    name : str
+        The file's name in it (``"irb6640.yaml"``, ``"demo_cell.yaml"``).
+
+    Raises
+    ------
+    InputError
+        No such data file.
+    """
+    from importlib import resources
+
+    ref = resources.files(f"cloudtraj.{package}") / "data" / name
+    if not ref.is_file():
+        raise InputError(f"no packaged data file '{name}' in cloudtraj.{package}")
+    with resources.as_file(ref) as path:
+        yield path

@@ -1,5 +1,13 @@
-"""Small shared validators: array arguments (shapes, finiteness, positivity) and the
-finite, bounded numbers of every input file (:func:`check_real`, :func:`bounded`)."""
+"""The one home of the small shared validators.
+
+* Arguments of the Python API: :func:`as_float_array` (dtype, shape, finiteness),
+  :func:`as_transform` (a (4, 4) homogeneous transform), :func:`positive_float` and
+  :func:`nonneg_float` (scalars with a unit). They raise
+  :class:`~cloudtraj.errors.InputError` naming the argument.
+* Numbers read from files: :func:`check_real` (finite and within bounds) and
+  :func:`bounded`, its pydantic validator (the field types of :mod:`cloudtraj._fields`).
+  They raise ``ValueError``, which pydantic turns into a message naming the file's field.
+"""
 
 from __future__ import annotations
 
@@ -62,6 +70,17 @@ def as_float_array(
     return arr
 
 
+def as_transform(value: Any, name: str = "pose") -> NDArray[np.float64]:
+    """``value`` as a finite (4, 4) float64 homogeneous transform (last row [0, 0, 0, 1],
+    to ``np.allclose``), else an InputError naming ``name``. The rotation is not checked."""
+    T = as_float_array(value, name, shape=(4, 4))
+    if not np.allclose(T[3], [0.0, 0.0, 0.0, 1.0]):
+        raise InputError(
+            f"{name} must be a homogeneous transform with last row [0, 0, 0, 1]", field=name
+        )
+    return T
+
+
 def positive_float(value: Any, name: str, unit: str = "m") -> float:
     """``value`` as a positive finite float, else an InputError naming ``name`` and ``unit``."""
     try:
@@ -74,6 +93,17 @@ def positive_float(value: Any, name: str, unit: str = "m") -> float:
         raise InputError(
             f"{name} must be a positive finite number ({unit})", field=name, value=value
         )
+    return v
+
+
+def nonneg_float(value: Any, name: str, unit: str = "m") -> float:
+    """``value`` as a finite float >= 0, else an InputError naming ``name`` and ``unit``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be a number >= 0 ({unit})", field=name, value=value) from exc
+    if not math.isfinite(v) or v < 0.0:
+        raise InputError(f"{name} must be a finite number >= 0 ({unit})", field=name, value=value)
     return v
 
 

@@ -610,12 +610,12 @@ def export(
             flag = flags.get(exc.field or "", exc.field)
             raise InputError(exc.reason, field=flag, value=exc.value) from None
         if cell is None:
-            from importlib import resources
-
             import yaml
 
-            ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
-            demo_name = str(yaml.safe_load(ref.read_text(encoding="utf-8"))["name"])
+            from cloudtraj._io import packaged_file
+
+            with packaged_file("workcell", "demo_cell.yaml") as demo:
+                demo_name = str(yaml.safe_load(demo.read_text(encoding="utf-8"))["name"])
             made_on = {str(src.meta.get("cell", "")) for _, src in plans}
             if made_on != {demo_name}:
                 other = sorted(made_on - {demo_name})[0]

@@ -311,10 +311,9 @@ def test_extra_geometry_base_is_valid(tmp_path):
 
 
 def _robot_file(tmp_path: Path, field: str | None = None, value=None) -> Path:
-    from importlib import resources
+    from cloudtraj import Robot
 
-    ref = resources.files("cloudtraj.robot") / "data" / "irb6640.yaml"
-    data = yaml.safe_load(ref.read_text(encoding="utf-8"))
+    data = yaml.safe_load(Path(Robot.irb6640().source).read_text(encoding="utf-8"))
     data["links"][2]["inertia"] = [[40.0, 0, 0], [0, 60.0, 0], [0, 0, 30.0]]
     data["links"][2]["com"] = [0.0, 0.0, 0.5]
     data["payload"] = {"mass": 10.0, "com": [0, 0, 0.1]}

@@ -16,14 +16,13 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cloudtraj._io import field_path, read_yaml, validate_model
+from cloudtraj._io import field_path, packaged_file, read_yaml, validate_model
 from cloudtraj.errors import InputError, UnitsWarning
 from cloudtraj.robot.model import Robot
 
@@ -214,8 +213,7 @@ class Workcell:
             raise InputError(
                 "unknown built-in cell; expected 'default' or 'twin'", field="name", value=name
             )
-        ref = resources.files("cloudtraj.workcell") / "data" / "demo_cell.yaml"
-        with resources.as_file(ref) as path:
+        with packaged_file("workcell", "demo_cell.yaml") as path:
             return cls.from_yaml(path)
 
     @classmethod
