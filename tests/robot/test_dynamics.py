@@ -67,7 +67,7 @@ MOUNTS = {
 def _static_reference(r, q, g):
     """Static torques by the principle of virtual work, written apart from any RNEA:
     tau_j = z_j . sum_{i >= j} (c_i - p_j) x (-m_i g), every vector in the base frame."""
-    mass, com, _ = r._dyn_params
+    mass, com, _ = r.inertias_with_payload
     F = r.link_frames(q)  # (N, n + 2, 4, 4)
     n = r.n_joints
     c = np.einsum("kaij,aj->kai", F[:, 1 : n + 1, :3, :3], com) + F[:, 1 : n + 1, :3, 3]
@@ -100,7 +100,7 @@ def test_rnea_with_a_rotated_base_matches_pinocchio(robot, rng, rpy):
     # and the numpy RNEA agrees
     from cloudtraj.robot.dynamics import rnea
 
-    ref_np = rnea(r.placements, r.axes, r.flange, *r._dyn_params, q, qd, qdd, gravity=g)
+    ref_np = rnea(r.placements, r.axes, r.flange, *r.inertias_with_payload, q, qd, qdd, gravity=g)
     np.testing.assert_allclose(ours, ref_np, rtol=1e-10, atol=1e-8)
 
 
@@ -123,7 +123,7 @@ def test_wall_and_ceiling_mounts_by_hand(robot, rng):
     # on a wall (gravity along -y of the base) axis 1 carries 9.81 * sum(m_i * x_i): the
     # moment of every mass about the base z axis; on the floor it carries nothing
     wall = r.with_gravity([0.0, -9.81, 0.0])
-    mass, com, _ = r._dyn_params
+    mass, com, _ = r.inertias_with_payload
     F = r.link_frames(q)[:, 1:7]
     x = (np.einsum("kaij,aj->kai", F[..., :3, :3], com) + F[..., :3, 3])[..., 0]
     np.testing.assert_allclose(wall.gravity_torque(q)[:, 0], 9.81 * x @ mass, rtol=1e-12)

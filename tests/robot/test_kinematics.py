@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -175,13 +177,17 @@ def test_bad_q(robot, bad):
         robot.fk(bad)
 
 
-def test_sincos_kernel_is_one_ulp(rng):
-    from cloudtraj.robot._kernels import sincos
-
+def test_compiled_fk_sin_and_cos_are_one_ulp(robot, rng):
+    """The compiled FK's own sin and cos are within one ulp: joint 1 turns about the base
+    z, so with the other joints at 0 the rotation of link frame 1 is Rz(q1), whose entries
+    are the kernel's cos(q1) and sin(q1) themselves (times 1 and plus 0: exact)."""
     x = np.concatenate([rng.uniform(-20, 20, 200_000), np.linspace(-7, 7, 100_001)])
-    s = np.empty_like(x)
-    c = np.empty_like(x)
-    sincos(x, s, c)
+    q = np.zeros((len(x), 6))
+    q[:, 0] = x
+    R = robot.link_frames(q, which=[1])[:, 0, :3, :3]
+    s, c = R[:, 1, 0], R[:, 0, 0]
+    np.testing.assert_array_equal(R[:, 0, 1], -s)
+    np.testing.assert_array_equal(R[:, 1, 1], c)
     assert np.abs(s - np.sin(x)).max() <= 2.3e-16
     assert np.abs(c - np.cos(x)).max() <= 2.3e-16
 
@@ -200,7 +206,7 @@ def test_compiled_rnea_matches_numpy_rnea(robot, rng):
 
     r = robot.with_payload(100.0, [0.1, 0, 0.3], np.diag([3.0, 2.0, 1.0]))
     q, qd, qdd = (rng.uniform(-3, 3, (200, 6)) for _ in range(3))
-    ref = rnea(r.placements, r.axes, r.flange, *r._dyn_params, q, qd, qdd)
+    ref = rnea(r.placements, r.axes, r.flange, *r.inertias_with_payload, q, qd, qdd)
     np.testing.assert_allclose(
         r.inverse_dynamics(q, qd, qdd) + r.balancer_torque(q), ref, rtol=1e-11, atol=1e-8
     )
@@ -234,7 +240,7 @@ def test_urdf_chain_gets_a_verified_analytic_ik(ros_urdf, rng):
 
 def test_non_opw_chain_gets_no_ik(tmp_path):
     """A chain whose wrist is not spherical is not mistaken for an OPW arm."""
-    from cloudtraj.robot.kinematics import opw_from_chain
+    from cloudtraj.robot.opw import opw_from_chain
 
     r = Robot.irb6640()
     P = r.placements.copy()
@@ -263,6 +269,26 @@ def test_compiled_nearest_ik_matches_the_numpy_path(robot, rng):
     far[:3, 3] = [6.0, 0, 1]
     qb, okb = robot.ik_nearest_batch(np.stack([T[0], far]), np.zeros(6))
     assert okb.tolist() == [True, False] and np.isnan(qb[1]).all()
+
+
+def _unaligned_twin(robot):
+    """The same arm with each link frame turned about its own joint axis by a constant
+    angle. The FK is unchanged (to rounding), but the placements now carry rotations, so
+    the compiled kernels, which need an aligned chain, do not apply: FK and IK take their
+    numpy paths. Only the chain is turned (not the shapes or inertias)."""
+    from scipy.spatial.transform import Rotation
+
+    n = robot.n_joints
+    C = [np.eye(4)]  # the base frame stays
+    for i in range(n):
+        Ci = np.eye(4)
+        Ci[:3, :3] = Rotation.from_rotvec(0.3 * (i + 1) * robot.axes[i]).as_matrix()
+        C.append(Ci)
+    P = np.stack([C[i].T @ robot.placements[i] @ C[i + 1] for i in range(n)])
+    twin = replace(robot, placements=P, flange=C[n].T @ robot.flange)
+    np.testing.assert_allclose(twin.fk(np.full(6, 0.4)), robot.fk(np.full(6, 0.4)), atol=1e-14)
+    assert not np.allclose(P[:, :3, :3], np.eye(3))
+    return twin
 
 
 def _chained_nearest(robot, T, q_ref):
@@ -301,9 +327,8 @@ def test_path_ik_chains_the_nearest_solution(robot, rng):
     np.testing.assert_array_equal(o1, ok[3])
     g2, _ = robot.ik_nearest_path(T.reshape(3, 100, 4, 4, 4), np.zeros(6))
     np.testing.assert_array_equal(g2.reshape(300, 4, 6), _chained_nearest(robot, T, np.zeros(6))[0])
-    # the numpy path (no compiled kernel: as for a chain without OPW parameters)
-    slow = Robot.irb6640()
-    slow.__dict__["_principal"] = None  # the cached property, as for a non-principal chain
+    # the numpy path (no compiled kernel: a chain whose placements carry rotations)
+    slow = _unaligned_twin(robot)
     g3, o3 = slow.ik_nearest_path(T[:40], q0[:40])
     w3, wo3 = _chained_nearest(slow, T[:40], q0[:40])
     np.testing.assert_array_equal(g3, w3)

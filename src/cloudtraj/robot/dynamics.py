@@ -11,7 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from cloudtraj.robot.kinematics import forward_chain
 
@@ -20,7 +20,7 @@ Array = NDArray[np.float64]
 GRAVITY = np.array([0.0, 0.0, -9.81])  # pinocchio's default, so the two agree
 
 
-def gravity_in_base(base: Any, world: Any = GRAVITY) -> Array:
+def gravity_in_base(base: ArrayLike, world: ArrayLike = GRAVITY) -> Array:
     """Gravity (3,) m/s^2 in a robot base frame: ``R.T @ world``.
 
     Parameters

@@ -1,4 +1,4 @@
-"""Batched forward kinematics and analytic OPW inverse kinematics.
+"""Batched forward kinematics of a serial chain, and the 2*pi copies of IK solutions.
 
 A serial chain is stored the way URDF and pinocchio store it: joint ``i`` sits at a
 fixed placement ``P[i]`` (4, 4) in the frame of joint ``i - 1`` and turns about the
@@ -7,20 +7,28 @@ last joint's frame. A standard DH table converts to this form exactly
 (:func:`chain_from_dh`), so one FK, one Jacobian-free RNEA and one pinocchio model
 serve both kinds of robot file.
 
-The inverse kinematics is the closed form of Brandstötter, Angerer and Hofbaur,
-"An analytical solution of the inverse kinematics problem of industrial serial
-manipulators with an ortho-parallel basis and a spherical wrist" (2014), vectorized
-over targets.
+The closed-form inverse kinematics of ortho-parallel arms lives in :mod:`cloudtraj.robot.opw`
+(its names are re-exported here for the import paths of earlier versions).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
-from cloudtraj.errors import InputError
+from cloudtraj.robot.opw import OPWParameters, opw_from_chain, opw_ik
+
+__all__ = [
+    "OPWParameters",
+    "align_to_zero",
+    "chain_from_dh",
+    "dh_matrix",
+    "expand_turns",
+    "forward_chain",
+    "opw_from_chain",
+    "opw_ik",
+    "wrap_pi",
+]
 
 Array = NDArray[np.float64]
 
@@ -157,111 +165,6 @@ def forward_chain(
     return out
 
 
-@dataclass(frozen=True, kw_only=True)
-class OPWParameters:
-    """Geometry of an ortho-parallel 6R arm with a spherical wrist (Brandstötter 2014).
-
-    Lengths in m. ``offsets`` (rad) and ``signs`` map the OPW joint angles ``theta`` to the
-    robot's own joint angles: ``q = sign * theta + offset``. The flange frame is the OPW
-    end-effector frame: at the OPW zero pose (both arms vertical) it is aligned with the base.
-    """
-
-    a1: float
-    a2: float
-    b: float
-    c1: float
-    c2: float
-    c3: float
-    c4: float
-    offsets: tuple[float, ...] = (0.0,) * 6
-    signs: tuple[float, ...] = (1.0,) * 6
-
-
-def opw_ik(par: OPWParameters, T: Array) -> tuple[Array, NDArray[np.bool_]]:
-    """All 8 OPW solutions for flange poses, batched.
-
-    Parameters
-    ----------
-    par : OPWParameters
-    T : (..., 4, 4) float
-        Flange poses in the robot base frame, m.
-
-    Returns
-    -------
-    q : (..., 8, 6) float, rad
-        Joint angles in the robot's convention (offsets and signs applied), not yet
-        wrapped or bounded. Rows of unreachable arm branches hold NaN.
-    ok : (..., 8) bool
-        Whether each branch exists (the wrist centre is within the arm's reach).
-    """
-    R = T[..., :3, :3]
-    p = T[..., :3, 3]
-    C = p - par.c4 * R[..., :, 2]
-    cx, cy, cz = C[..., 0], C[..., 1], C[..., 2]
-    a1, a2, b, c1, c2, c3 = par.a1, par.a2, par.b, par.c1, par.c2, par.c3
-    nx1 = np.sqrt(np.maximum(cx * cx + cy * cy - b * b, 0.0)) - a1
-    s1_2 = nx1**2 + (cz - c1) ** 2
-    s2_2 = (nx1 + 2 * a1) ** 2 + (cz - c1) ** 2
-    k_2 = a2 * a2 + c3 * c3
-    s1 = np.sqrt(s1_2)
-    s2 = np.sqrt(s2_2)
-    tol = 1e-9
-
-    def _acos(x: Array) -> tuple[Array, NDArray[np.bool_]]:
-        ok = np.abs(x) <= 1.0 + tol
-        return np.arccos(np.clip(x, -1.0, 1.0)), ok
-
-    base = np.arctan2(cy, cx)
-    off1 = np.arctan2(b, nx1 + a1)
-    t1_i = base - off1
-    t1_ii = base + off1 - np.pi
-    with np.errstate(divide="ignore", invalid="ignore"):
-        A1, ok1 = _acos((s1_2 + c2 * c2 - k_2) / (2 * s1 * c2))
-        A2, ok2 = _acos((s2_2 + c2 * c2 - k_2) / (2 * s2 * c2))
-        B1, okb1 = _acos((s1_2 - c2 * c2 - k_2) / (2 * c2 * np.sqrt(k_2)))
-        B2, okb2 = _acos((s2_2 - c2 * c2 - k_2) / (2 * c2 * np.sqrt(k_2)))
-    phi1 = np.arctan2(nx1, cz - c1)
-    phi2 = np.arctan2(nx1 + 2 * a1, cz - c1)
-    g = np.arctan2(a2, c3)
-    t1 = np.stack([t1_i, t1_i, t1_ii, t1_ii], axis=-1)
-    t2 = np.stack([-A1 + phi1, A1 + phi1, -A2 - phi2, A2 - phi2], axis=-1)
-    t3 = np.stack([B1 - g, -B1 - g, B2 - g, -B2 - g], axis=-1)
-    arm_ok = np.stack([ok1 & okb1, ok1 & okb1, ok2 & okb2, ok2 & okb2], axis=-1)
-
-    s1p, c1p = np.sin(t1), np.cos(t1)
-    s23, c23 = np.sin(t2 + t3), np.cos(t2 + t3)
-    r = R[..., None, :, :]  # (..., 1, 3, 3) broadcast over the 4 arm branches
-    u = np.stack([s23 * c1p, s23 * s1p, c23], axis=-1)  # wrist axis at theta4..6 = 0
-    ze = R[..., None, :, 2]
-    m = np.sum(ze * u, axis=-1)
-    # |z x u| rather than sqrt(1 - m^2): exact near the wrist singularity theta5 ~ 0.
-    t5 = np.arctan2(np.linalg.norm(np.cross(ze, u), axis=-1), m)
-    t4 = np.arctan2(
-        r[..., 1, 2] * c1p - r[..., 0, 2] * s1p,
-        r[..., 0, 2] * c23 * c1p + r[..., 1, 2] * c23 * s1p - r[..., 2, 2] * s23,
-    )
-    t6 = np.arctan2(
-        r[..., 0, 1] * s23 * c1p + r[..., 1, 1] * s23 * s1p + r[..., 2, 1] * c23,
-        -r[..., 0, 0] * s23 * c1p - r[..., 1, 0] * s23 * s1p - r[..., 2, 0] * c23,
-    )
-    # The second wrist solution: theta4 + pi, -theta5, theta6 - pi.
-    theta = np.empty(t1.shape[:-1] + (8, 6))
-    for k, (sgn5, d46) in enumerate(((1.0, 0.0), (-1.0, np.pi))):
-        sl = slice(k, 8, 2)
-        theta[..., sl, 0] = t1
-        theta[..., sl, 1] = t2
-        theta[..., sl, 2] = t3
-        theta[..., sl, 3] = t4 + d46
-        theta[..., sl, 4] = sgn5 * t5
-        theta[..., sl, 5] = t6 - d46
-    ok = np.repeat(arm_ok, 2, axis=-1)
-    sign = np.asarray(par.signs)
-    offset = np.asarray(par.offsets)
-    q = sign * theta + offset
-    q = np.where(ok[..., None], q, np.nan)
-    return q, ok
-
-
 def wrap_pi(x: Array) -> Array:
     """Wrap angles to [-pi, pi)."""
     return (x + np.pi) % (2 * np.pi) - np.pi
@@ -306,61 +209,3 @@ def expand_turns(
     vs = vs & inside
     qs = np.clip(qs, lower, upper)
     return qs, vs
-
-
-def check_q(q: object, n: int, name: str = "q") -> Array:
-    """Validate a joint array of shape (..., n) and return it as float64."""
-    try:
-        arr = np.asarray(q, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{name} must be a numeric array of shape (..., {n})") from exc
-    if arr.ndim == 0 or arr.shape[-1] != n:
-        raise InputError(f"{name} must have shape (..., {n}), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{name} contains NaN or inf")
-    return arr
-
-
-def opw_from_chain(placements: Array, axes: Array, flange: Array) -> OPWParameters | None:
-    """OPW parameters of an aligned chain (see :func:`align_to_zero`), when it is one.
-
-    Recognises the common industrial layout (ABB, KUKA-like with sign changes): axis 1 along
-    +-z, axes 2, 3 and 5 along +-y, axes 4 and 6 along +-x at q = 0, with axes 4-6 meeting
-    in one point (a spherical wrist), the flange on axis 6 and its z axis along axis 6.
-    The zero pose is taken as ABB's (upper arm horizontal), so joint 3 gets an OPW offset of
-    -pi/2. Returns None when the chain does not fit; callers should verify by a round trip.
-    """
-    if placements.shape[0] != 6:
-        return None
-    want = ("z", "y", "y", "x", "y", "x")
-    signs = []
-    for a, w in zip(axes, want, strict=True):
-        k = "xyz".index(w)
-        if abs(abs(a[k]) - 1.0) > 1e-9 or np.abs(np.delete(a, k)).max() > 1e-9:
-            return None
-        signs.append(float(np.sign(a[k])))
-    p = np.cumsum(placements[:, :3, 3], axis=0)  # joint origins at q = 0
-    p6 = p[5] + flange[:3, 3]
-    # joint 4 and 6 axes are lines along x; the wrist centre is joint 5's origin
-    wc = p[4]
-    if abs(p[3, 1] - wc[1]) > 1e-9 or abs(p[3, 2] - wc[2]) > 1e-9:
-        return None
-    if abs(p6[1] - wc[1]) > 1e-9 or abs(p6[2] - wc[2]) > 1e-9 or abs(p[5, 1] - wc[1]) > 1e-9:
-        return None
-    if np.abs(flange[:3, 2] - np.array([1.0, 0.0, 0.0])).max() > 1e-9:
-        return None
-    a1 = float(p[1, 0] - p[0, 0])
-    b = float(p[1, 1] - p[0, 1])
-    if abs(wc[1] - p[1, 1]) > 1e-9 or abs(p[2, 1] - p[1, 1]) > 1e-9:
-        return None
-    c1 = float(p[1, 2])
-    if abs(p[2, 0] - p[1, 0]) > 1e-9:
-        return None
-    c2 = float(p[2, 2] - p[1, 2])
-    c3 = float(wc[0] - p[2, 0])
-    a2 = float(-(wc[2] - p[2, 2]))
-    c4 = float(p6[0] - wc[0])
-    off = (0.0, 0.0, -np.pi / 2 * signs[2], 0.0, 0.0, 0.0)
-    return OPWParameters(
-        a1=a1, a2=a2, b=b, c1=c1, c2=c2, c3=c3, c4=c4, offsets=off, signs=tuple(signs)
-    )

@@ -1,4 +1,11 @@
-"""The robot model: a 6R serial chain with limits, inertia, payload and balancer, built from data.
+"""The robot model: a 6R serial chain with limits, inertia, payload and balancer.
+
+:class:`Robot` is a value object (frozen, compared by value) with the kinematics (FK, the
+analytic IK and its nearest-branch selection) and the dynamics (batched RNEA) of the arm.
+It is built from data by the loaders: :mod:`cloudtraj.robot.yaml_loader` (robot files and
+the built-in robots) and :mod:`cloudtraj.robot.urdf` (URDF through pinocchio, with
+:func:`cloudtraj.robot.opw.detect_opw`); :meth:`Robot.irb6640`, :meth:`Robot.from_yaml` and
+:meth:`Robot.from_urdf` call them.
 
 Examples
 --------
@@ -11,40 +18,34 @@ Examples
 
 from __future__ import annotations
 
-import logging
+import enum
 import math
 import os
-import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from importlib import resources
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from cloudtraj._io import load_yaml_model
+from cloudtraj._validate import as_float_array, nonneg_float
+from cloudtraj._value import ArrayValue
 from cloudtraj.errors import InputError, UnreachableError
 from cloudtraj.robot import dynamics as _dyn
-from cloudtraj.robot.kinematics import (
-    OPWParameters,
-    align_to_zero,
-    chain_from_dh,
-    check_q,
-    expand_turns,
-    forward_chain,
-    opw_ik,
-)
+from cloudtraj.robot.kinematics import expand_turns, forward_chain
+from cloudtraj.robot.opw import OPWParameters, opw_ik
+
+__all__ = ["IKSolutions", "Inertias", "Limits", "LinkShape", "Robot", "ShapeKind"]
 
 Array = NDArray[np.float64]
-log = logging.getLogger(__name__)
+BoolArray = NDArray[np.bool_]
 
 
-@dataclass(frozen=True)
-class Limits:
+@dataclass(frozen=True, eq=False)
+class Limits(ArrayValue):
     """Joint limits, each (n,): position bounds in rad, velocity rad/s, acceleration
-    rad/s^2, torque N m. ``inf`` means not limited."""
+    rad/s^2, torque N m. ``inf`` means not limited. Compared by value."""
 
     lower: Array
     upper: Array
@@ -55,14 +56,17 @@ class Limits:
     @classmethod
     def checked(
         cls,
-        lower: Any,
-        upper: Any,
-        velocity: Any,
-        acceleration: Any,
-        torque: Any,
+        lower: ArrayLike,
+        upper: ArrayLike,
+        velocity: ArrayLike,
+        acceleration: ArrayLike,
+        torque: ArrayLike,
         n: int,
         file: str | None = None,
     ) -> Limits:
+        """Limits from raw values, checked: n entries each, numeric, no NaN, velocity,
+        acceleration and torque > 0, lower < upper; an :class:`InputError` naming ``file``
+        and the field (``limits.torque[2]``) otherwise."""
         vals: dict[str, Array] = {}
         for name, v in (
             ("lower", lower),
@@ -107,19 +111,36 @@ class Limits:
         return cls(**vals)
 
 
-@dataclass(frozen=True)
-class LinkShape:
+class ShapeKind(enum.StrEnum):
+    """The kinds of :class:`LinkShape`."""
+
+    BOX = "box"
+    CYLINDER = "cylinder"
+    MESH = "mesh"
+
+
+@dataclass(frozen=True, eq=False)
+class LinkShape(ArrayValue):
     """A solid attached to a link, for collision clouds. ``pose`` (4, 4) is in the link frame.
 
     ``kind`` is ``"box"`` (``size`` (3,) m), ``"cylinder"`` (``radius``, ``length`` m, axis
-    along the local z), or ``"mesh"`` (``path`` of a mesh file, scaled by ``scale``).
+    along the local z), or ``"mesh"`` (``path`` of a mesh file, scaled by ``scale``); a
+    string is taken as the :class:`ShapeKind` of that name. Compared by value.
     """
 
-    kind: str
+    kind: ShapeKind
     pose: Array
     size: tuple[float, ...] = ()
     path: str = ""
     scale: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        try:
+            kind = ShapeKind(self.kind)
+        except ValueError:
+            kinds = ", ".join(repr(k.value) for k in ShapeKind)
+            raise InputError(f"shape kind must be one of {kinds}", value=self.kind) from None
+        object.__setattr__(self, "kind", kind)
 
 
 class IKSolutions(NamedTuple):
@@ -130,21 +151,36 @@ class IKSolutions(NamedTuple):
     """
 
     q: Array
-    valid: NDArray[np.bool_]
+    valid: BoolArray
 
 
-_AXES = {
-    "x": np.array([[0, 0, 1], [0, 1, 0], [-1, 0, 0]]),
-    "y": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]]),
-    "z": np.eye(3),
-}  # noqa: E501
+class Inertias(NamedTuple):
+    """Inertial parameters of the n moving links, in the link frames.
+
+    mass : (n,) float, kg
+    com : (n, 3) float, m
+    inertia : (n, 3, 3) float, kg m^2, about each link's centre of mass
+    """
+
+    mass: Array
+    com: Array
+    inertia: Array
 
 
-@dataclass(frozen=True)
-class Robot:
+def _no_payload() -> tuple[float, Array, Array]:
+    return (0.0, np.zeros(3), np.zeros((3, 3)))
+
+
+def _default_gravity() -> Array:
+    return _dyn.GRAVITY.copy()
+
+
+@dataclass(frozen=True, eq=False)
+class Robot(ArrayValue):
     """A serial robot arm: kinematic chain, limits, inertia, payload, balancer, link shapes.
 
-    Build one with :meth:`irb6640`, :meth:`from_yaml` or :meth:`from_urdf`.
+    Build one with :meth:`irb6640`, :meth:`from_yaml` or :meth:`from_urdf`. A robot is a
+    value: ``==`` compares every field (arrays exactly) and equal robots hash alike.
 
     Attributes
     ----------
@@ -168,6 +204,8 @@ class Robot:
     link_names : list (n + 1) of str
     opw : OPWParameters or None
         Enables the analytic inverse kinematics.
+    source : str
+        The file the robot was loaded from ("" if built in code).
     gravity : (3,) float, m/s^2
         Gravity's acceleration in the robot's base frame; (0, 0, -9.81) for a floor mount.
         A cell sets it from its base orientation (:meth:`with_gravity`), so that wall and
@@ -183,169 +221,30 @@ class Robot:
     mass: Array
     com: Array
     inertia: Array
-    payload: tuple[float, Array, Array] = field(
-        default_factory=lambda: (0.0, np.zeros(3), np.zeros((3, 3)))
-    )
+    payload: tuple[float, Array, Array] = field(default_factory=_no_payload)
     balancer_joint: int = 1
     balancer_k: float = 0.0
     shapes: list[list[LinkShape]] = field(default_factory=list)
     link_names: list[str] = field(default_factory=list)
     opw: OPWParameters | None = None
     source: str = ""
-    gravity: Array = field(default_factory=lambda: _dyn.GRAVITY.copy())
+    gravity: Array = field(default_factory=_default_gravity)
 
     # ------------------------------------------------------------------ construction
     @classmethod
     def irb6640(cls) -> Robot:
         """The chapter's ABB IRB 6640-235/2.55 (Table 6.1), from the package data file."""
-        ref = resources.files("cloudtraj.robot") / "data" / "irb6640.yaml"
-        with resources.as_file(ref) as path:
-            return cls.from_yaml(path)
+        from cloudtraj.robot.yaml_loader import builtin_robot
+
+        return builtin_robot("irb6640")
 
     @classmethod
     def from_yaml(cls, path: str | os.PathLike[str]) -> Robot:
-        """Load a 6R robot from a DH-table robot file (see ``data/irb6640.yaml``)."""
-        from cloudtraj.robot.schema import RobotSpec
+        """Load a 6R robot from a DH-table robot file (see ``data/irb6640.yaml``);
+        :func:`cloudtraj.robot.yaml_loader.load_robot_yaml`."""
+        from cloudtraj.robot.yaml_loader import load_robot_yaml
 
-        file = str(path)
-        spec = load_yaml_model(RobotSpec, path)
-        dh = spec.kinematics.dh
-        n = len(dh.d)
-        if n != 6:
-            raise InputError(
-                f"the DH table must have 6 rows (one per joint), got {n}",
-                file=file,
-                field="kinematics.dh.d",
-            )
-        off = np.asarray(dh.theta_offset if dh.theta_offset is not None else [0.0] * n)
-        sign = np.asarray(dh.sign if dh.sign is not None else [1.0] * n)
-        placements, axes, flange = align_to_zero(
-            *chain_from_dh(np.asarray(dh.d), np.asarray(dh.a), np.asarray(dh.alpha), off, sign)
-        )
-        lim = spec.limits
-        if len(lim.position) != n:
-            raise InputError(
-                f"needs {n} [lower, upper] pairs, got {len(lim.position)}",
-                file=file,
-                field="limits.position",
-            )
-        limits = Limits.checked(
-            [p[0] for p in lim.position],
-            [p[1] for p in lim.position],
-            lim.velocity,
-            lim.acceleration,
-            lim.torque,
-            n,
-            file=file,
-        )
-        names = spec.joint_names or [f"joint_{i + 1}" for i in range(n)]
-        if len(names) != n:
-            raise InputError(f"needs {n} names", file=file, field="joint_names")
-        zero = forward_chain(placements, axes, flange, np.zeros(n))  # (n + 2, 4, 4)
-        if spec.links and len(spec.links) != n + 1:
-            raise InputError(
-                f"needs {n + 1} entries (the base, then one per joint), got {len(spec.links)}",
-                file=file,
-                field="links",
-            )
-        mass = np.zeros(n)
-        com = np.zeros((n, 3))
-        inertia = np.zeros((n, 3, 3))
-        shapes: list[list[LinkShape]] = [[] for _ in range(n + 1)]
-        link_names = ["base"] + [f"link_{i + 1}" for i in range(n)]
-        for k, link in enumerate(spec.links):
-            link_names[k] = link.name
-            Tinv = np.linalg.inv(zero[k])
-            parts_m, parts_c, parts_I = [], [], []
-            for prim in link.geometry:
-                pose = np.eye(4)
-                if prim.box is not None:
-                    pose[:3, 3] = prim.box.center
-                    dims = np.asarray(prim.box.size)
-                    vol = float(np.prod(dims))
-                    I_unit = _dyn.solid_inertia("box", dims, 1.0)
-                    shapes[k].append(LinkShape("box", Tinv @ pose, size=tuple(dims)))
-                else:
-                    cyl = prim.cylinder
-                    assert cyl is not None  # guaranteed by the schema
-                    pose[:3, :3] = _AXES[cyl.axis]
-                    pose[:3, 3] = cyl.center
-                    vol = float(np.pi * cyl.radius**2 * cyl.length)
-                    I_unit = _dyn.solid_inertia(
-                        "cylinder", np.array([cyl.radius, cyl.length]), 1.0, axis=2
-                    )
-                    I_unit = pose[:3, :3] @ I_unit @ pose[:3, :3].T
-                    shapes[k].append(
-                        LinkShape("cylinder", Tinv @ pose, size=(cyl.radius, cyl.length))
-                    )
-                parts_m.append(vol)
-                parts_c.append(pose[:3, 3])
-                parts_I.append(I_unit * vol)
-            if k == 0:
-                continue
-            i = k - 1
-            if link.mass > 0 and parts_m:
-                vols = np.asarray(parts_m)
-                scale = link.mass / vols.sum()
-                _, c_w, I_w = _dyn.combine_inertias(
-                    vols * scale, np.asarray(parts_c), np.asarray(parts_I) * scale
-                )
-            else:
-                c_w, I_w = zero[k, :3, 3], np.zeros((3, 3))
-            R0 = zero[k, :3, :3]
-            mass[i] = link.mass
-            com[i] = R0.T @ (c_w - zero[k, :3, 3]) if link.com is None else link.com
-            inertia[i] = R0.T @ I_w @ R0 if link.inertia is None else np.asarray(link.inertia)
-        opw = None
-        if spec.kinematics.opw is not None:
-            o = spec.kinematics.opw
-            opw = OPWParameters(
-                a1=o.a1,
-                a2=o.a2,
-                b=o.b,
-                c1=o.c1,
-                c2=o.c2,
-                c3=o.c3,
-                c4=o.c4,
-                offsets=tuple(o.offsets),
-                signs=tuple(o.signs),
-            )
-        bal_j, bal_k = 1, 0.0
-        if spec.balancer is not None:
-            if spec.balancer.joint > n:
-                raise InputError(
-                    f"must be a joint number 1..{n}",
-                    file=file,
-                    field="balancer.joint",
-                    value=spec.balancer.joint,
-                )
-            bal_j, bal_k = spec.balancer.joint - 1, spec.balancer.k_Nm
-        payload = (0.0, np.zeros(3), np.zeros((3, 3)))
-        if spec.payload is not None:
-            pl = spec.payload
-            payload = (
-                pl.mass,
-                np.asarray(pl.com),
-                np.zeros((3, 3)) if pl.inertia is None else np.asarray(pl.inertia),
-            )
-        return cls(
-            name=spec.name,
-            joint_names=list(names),
-            placements=placements,
-            axes=axes,
-            flange=flange,
-            limits=limits,
-            mass=mass,
-            com=com,
-            inertia=inertia,
-            payload=payload,
-            balancer_joint=bal_j,
-            balancer_k=bal_k,
-            shapes=shapes,
-            link_names=link_names,
-            opw=opw,
-            source=file,
-        )
+        return load_robot_yaml(path)
 
     @classmethod
     def from_urdf(
@@ -354,172 +253,33 @@ class Robot:
         *,
         tip: str = "tool0",
         package_dirs: list[str] | None = None,
-        acceleration: Any = None,
-        torque: Any = None,
-        velocity: Any = None,
+        acceleration: ArrayLike | None = None,
+        torque: ArrayLike | None = None,
+        velocity: ArrayLike | None = None,
         opw: OPWParameters | None = None,
     ) -> Robot:
-        """Load the serial chain from the root to ``tip`` of a URDF, through pinocchio.
+        """Load the serial chain from the root to ``tip`` of a URDF, through pinocchio;
+        :func:`cloudtraj.robot.urdf.load_urdf` (which documents the parameters)."""
+        from cloudtraj.robot.urdf import load_urdf
 
-        Joints off that chain (for example the IRB 6640's balancing cylinder and piston) are
-        dropped. Collision meshes become :class:`LinkShape` ``"mesh"`` entries; visual meshes
-        are never loaded, so a URDF whose visual files are missing loads fine.
-
-        URDFs carry no acceleration limit and often a zero ``effort``: give ``acceleration``
-        and ``torque`` (n,) here, or they are taken as unlimited (``inf``).
-        """
-        import pinocchio as pin
-
-        p = Path(path)
-        if not p.is_file():
-            raise InputError("file not found", file=str(p))
-        try:
-            full = pin.buildModelFromUrdf(str(p))
-        except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
-            raise InputError(f"pinocchio cannot parse the URDF: {exc}", file=str(p)) from exc
-        if not full.existFrame(tip):
-            raise InputError(f"no frame named '{tip}'", file=str(p), field="tip", value=tip)
-        fid = full.getFrameId(tip)
-        frame = full.frames[fid]
-        chain = []
-        j = frame.parentJoint
-        while j > 0:
-            chain.append(j)
-            j = full.parents[j]
-        chain.reverse()
-        n = len(chain)
-        if n != 6:
-            raise InputError(
-                f"expected 6 revolute joints from the root to '{tip}', found {n}", file=str(p)
-            )
-        placements = np.empty((n, 4, 4))
-        axes = np.zeros((n, 3))
-        names = []
-        lower = np.empty(n)
-        upper = np.empty(n)
-        vel = np.empty(n)
-        eff = np.empty(n)
-        mass = np.zeros(n)
-        com = np.zeros((n, 3))
-        inertia = np.zeros((n, 3, 3))
-        for k, jid in enumerate(chain):
-            jm = full.joints[jid]
-            short = jm.shortname()
-            if short in ("JointModelRX", "JointModelRY", "JointModelRZ"):
-                axes[k, "XYZ".index(short[-1])] = 1.0
-            elif short == "JointModelRevoluteUnaligned":
-                axes[k] = np.asarray(jm.extract().axis).reshape(3)
-            else:
-                raise InputError(
-                    f"joint '{full.names[jid]}' is {short}; only revolute joints are supported",
-                    file=str(p),
-                )
-            placements[k] = full.jointPlacements[jid].homogeneous
-            names.append(full.names[jid])
-            iq = jm.idx_q
-            lower[k] = full.lowerPositionLimit[iq]
-            upper[k] = full.upperPositionLimit[iq]
-            vel[k] = full.velocityLimit[jm.idx_v]
-            eff[k] = full.effortLimit[jm.idx_v]
-            I = full.inertias[jid]
-            mass[k] = I.mass
-            com[k] = I.lever
-            inertia[k] = I.inertia
-        flange = frame.placement.homogeneous
-        # Align every link frame with the base at q = 0 (see align_to_zero); move the
-        # inertias and, below, the collision shapes into the turned frames.
-        zero = forward_chain(placements, axes, flange, np.zeros(n))
-        Z = zero[1 : n + 1, :3, :3]
-        placements, axes, flange = align_to_zero(placements, axes, flange)
-        com = np.einsum("nij,nj->ni", Z, com)
-        inertia = Z @ inertia @ np.swapaxes(Z, -1, -2)
-        vel = np.where(vel > 0, vel, np.inf) if velocity is None else velocity
-        eff = np.where(eff > 0, eff, np.inf) if torque is None else torque
-        acc = np.full(n, np.inf) if acceleration is None else acceleration
-        limits = Limits.checked(lower, upper, vel, acc, eff, n, file=str(p))
-        shapes: list[list[LinkShape]] = [[] for _ in range(n + 1)]
-        link_names = ["base"] + [f"link_{k + 1}" for k in range(n)]
-        dirs = list(package_dirs or [])
-        # package://pkg/... resolves against the folder that holds the package.
-        for parent in p.resolve().parents:
-            if (parent / "package.xml").is_file():
-                dirs.append(str(parent.parent))
-                break
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                geom = pin.buildGeomFromUrdf(full, str(p), pin.GeometryType.COLLISION, dirs)
-        except Exception as exc:
-            raise InputError(f"cannot load the collision meshes: {exc}", file=str(p)) from exc
-        for go in geom.geometryObjects:
-            pj = go.parentJoint
-            k = chain.index(pj) + 1 if pj in chain else (0 if pj == 0 else -1)
-            if k < 0:
-                continue
-            if not go.meshPath:
-                continue
-            turn = np.eye(4)
-            if k:
-                turn[:3, :3] = Z[k - 1]
-            shapes[k].append(
-                LinkShape(
-                    "mesh",
-                    turn @ go.placement.homogeneous,
-                    path=go.meshPath,
-                    scale=tuple(float(s) for s in go.meshScale),  # type: ignore[arg-type]
-                )
-            )
-            link_names[k] = go.name.rsplit("_", 1)[0] if k else link_names[k]
-        robot = cls(
-            name=full.name or p.stem,
-            joint_names=names,
-            placements=placements,
-            axes=axes,
-            flange=flange,
-            limits=limits,
-            mass=mass,
-            com=com,
-            inertia=inertia,
-            shapes=shapes,
-            link_names=link_names,
+        return load_urdf(
+            path,
+            tip=tip,
+            package_dirs=package_dirs,
+            acceleration=acceleration,
+            torque=torque,
+            velocity=velocity,
             opw=opw,
-            source=str(p),
         )
-        if opw is None:
-            robot = robot._with_detected_opw()
-        return robot
-
-    def _with_detected_opw(self) -> Robot:
-        """Enable the analytic IK when the chain is ortho-parallel with a spherical wrist,
-        checked by an FK -> IK round trip on random configurations; else return self."""
-        from cloudtraj.robot.kinematics import opw_from_chain
-
-        par = opw_from_chain(self.placements, self.axes, self.flange)
-        if par is None:
-            return self
-        cand = replace(self, opw=par)
-        rng = np.random.default_rng(0)
-        q = rng.uniform(
-            np.maximum(self.limits.lower, -2.5),
-            np.minimum(self.limits.upper, 2.5),
-            (64, self.n_joints),
-        )
-        q[:, 4] = np.where(np.abs(q[:, 4]) < 0.05, 0.5, q[:, 4])
-        T = cand.fk(q)
-        sols = cand.ik(T)
-        qs = np.where(sols.valid[..., None], sols.q, 0.0)
-        err = np.abs(cand.fk(qs) - T[:, None]).max(axis=(-1, -2))
-        if not sols.valid.any(-1).all() or err[sols.valid].max() > 1e-8:
-            log.info("chain of %s looks ortho-parallel but fails the IK round trip", self.name)
-            return self
-        return cand
 
     # ------------------------------------------------------------------ properties
     @property
     def n_joints(self) -> int:
         return int(self.placements.shape[0])
 
-    def with_payload(self, mass: float, com: Any = (0.0, 0.0, 0.0), inertia: Any = None) -> Robot:
+    def with_payload(
+        self, mass: float, com: ArrayLike = (0.0, 0.0, 0.0), inertia: ArrayLike | None = None
+    ) -> Robot:
         """A copy carrying a tool and payload on the flange.
 
         Parameters
@@ -528,32 +288,40 @@ class Robot:
         com : (3,) float, m, in the flange frame
         inertia : (3, 3) float, kg m^2, about the centre of mass, in the flange frame
         """
-        if not np.isfinite(mass) or mass < 0:
-            raise InputError("payload mass must be >= 0 kg", field="mass", value=mass)
-        c = np.asarray(com, dtype=float)
-        I = np.zeros((3, 3)) if inertia is None else np.asarray(inertia, dtype=float)
-        if c.shape != (3,) or not np.all(np.isfinite(c)):
-            raise InputError("payload com must be a finite (3,) vector, m", field="com", value=com)
-        if I.shape != (3, 3) or not np.all(np.isfinite(I)):
-            raise InputError(
-                "payload inertia must be a finite (3, 3) matrix, kg m^2", field="inertia"
-            )
-        return replace(self, payload=(float(mass), c, I))
+        m = nonneg_float(mass, "mass", "kg")
+        c = as_float_array(com, "com", shape=(3,))
+        I = np.zeros((3, 3))
+        if inertia is not None:
+            I = as_float_array(inertia, "inertia", shape=(3, 3))
+        return replace(self, payload=(m, c, I))
 
-    def with_gravity(self, gravity: Any) -> Robot:
+    def with_gravity(self, gravity: ArrayLike) -> Robot:
         """A copy whose dynamics use ``gravity`` (3,) m/s^2, given in the base frame.
 
         For a base turned by ``R`` (base frame -> world) in a world with gravity ``g_w``,
         pass ``R.T @ g_w`` (:func:`cloudtraj.robot.dynamics.gravity_in_base`).
         """
-        g = np.asarray(gravity, dtype=np.float64)
-        if g.shape != (3,) or not np.all(np.isfinite(g)) or np.linalg.norm(g) > 1e3:
+        g = as_float_array(gravity, "gravity", shape=(3,))
+        if np.linalg.norm(g) > 1e3:
             raise InputError(
                 "gravity must be a finite (3,) vector of at most 1000 m/s^2",
                 field="gravity",
                 value=gravity,
             )
         return replace(self, gravity=g + 0.0)  # + 0.0: no negative zeros
+
+    @property
+    def inertias_with_payload(self) -> Inertias:
+        """The link inertias the dynamics use: the payload merged into the last link.
+
+        Read-only (n,), (n, 3) and (n, 3, 3) arrays, kg, m and kg m^2, in the link frames.
+        """
+        views = []
+        for a in self._dyn_params:
+            v = a.view()
+            v.setflags(write=False)
+            views.append(v)
+        return Inertias(*views)
 
     @cached_property
     def _principal(self) -> tuple[Array, Array, Array] | None:
@@ -565,7 +333,7 @@ class Robot:
             return None
         return np.ascontiguousarray(self.placements[:, :3, 3]), ax.astype(np.int64), sg.copy()
 
-    def _fk(self, q: Array, base: Array | None, frames: Any) -> Array:
+    def _fk(self, q: Array, base: Array | None, frames: Iterable[int] | None) -> Array:
         """Frames (..., len(frames), 4, 4) of the given indices (0 base, 1..n links,
         n + 1 flange), or the flange alone (..., 4, 4) for ``frames=None``."""
         n = self.n_joints
@@ -593,8 +361,8 @@ class Robot:
         return out[..., 0, :, :] if frames is None else out
 
     @cached_property
-    def _dyn_params(self) -> tuple[Array, Array, Array]:
-        """Link inertias with the payload merged into the last link."""
+    def _dyn_params(self) -> Inertias:
+        """Link inertias with the payload merged into the last link (the kernel's input)."""
         mass, com, inertia = self.mass.copy(), self.com.copy(), self.inertia.copy()
         pm, pc, pI = self.payload
         if pm > 0:
@@ -606,10 +374,14 @@ class Robot:
                 np.stack([inertia[-1], I_last]),
             )
             mass[-1], com[-1], inertia[-1] = m, c, Ic
-        return mass, com, inertia
+        return Inertias(mass, com, inertia)
 
     # ------------------------------------------------------------------ kinematics
-    def fk(self, q: Any) -> Array:
+    def _joints(self, q: ArrayLike, name: str = "q") -> Array:
+        """``q`` as a float64 (..., n) array of finite joint values, else an InputError."""
+        return as_float_array(q, name, last=self.n_joints)
+
+    def fk(self, q: ArrayLike) -> Array:
         """Flange poses.
 
         Parameters
@@ -620,9 +392,11 @@ class Robot:
         -------
         T : (..., 4, 4) float, m, in the base frame
         """
-        return self._fk(check_q(q, self.n_joints), None, None)
+        return self._fk(self._joints(q), None, None)
 
-    def link_frames(self, q: Any, base: Array | None = None, which: Any = None) -> Array:
+    def link_frames(
+        self, q: ArrayLike, base: Array | None = None, which: Iterable[int] | None = None
+    ) -> Array:
         """Frames of the base, every link and the flange.
 
         Parameters
@@ -639,9 +413,31 @@ class Robot:
         4, 4)).
         """
         n = self.n_joints
-        return self._fk(check_q(q, n), base, range(n + 2) if which is None else which)
+        return self._fk(self._joints(q), base, range(n + 2) if which is None else which)
 
-    def ik(self, T: Any) -> IKSolutions:
+    def _targets(self, T: ArrayLike) -> Array:
+        """IK targets as a float64 (..., 4, 4) array of finite values, on a robot with OPW
+        parameters; else an InputError."""
+        if self.opw is None:
+            raise InputError(
+                f"robot '{self.name}' has no OPW parameters, so no analytic IK; "
+                "add 'kinematics.opw' to its file"
+            )
+        Ta = np.asarray(T, dtype=np.float64)
+        if Ta.shape[-2:] != (4, 4):
+            raise InputError(f"T must have shape (..., 4, 4), got {Ta.shape}")
+        if not np.all(np.isfinite(Ta)):
+            raise InputError("T contains NaN or inf")
+        return Ta
+
+    @property
+    def _compiled_ik(self) -> tuple[Array, Array, Array] | None:
+        """The FK kernel's chain (:attr:`_principal`) when the compiled IK applies: an OPW
+        robot of 6 joints with principal axes; else None (the numpy path)."""
+        fast = self._principal
+        return fast if self.opw is not None and self.n_joints == 6 else None
+
+    def ik(self, T: ArrayLike) -> IKSolutions:
         """Every analytic IK solution within the position bounds, batched.
 
         Parameters
@@ -653,16 +449,8 @@ class Robot:
         IKSolutions with ``q`` (..., K, n) and ``valid`` (..., K). Unreachable targets have
         no valid row; callers must check ``valid.any(-1)``.
         """
-        if self.opw is None:
-            raise InputError(
-                f"robot '{self.name}' has no OPW parameters, so no analytic IK; "
-                "add 'kinematics.opw' to its file"
-            )
-        Ta = np.asarray(T, dtype=np.float64)
-        if Ta.shape[-2:] != (4, 4):
-            raise InputError(f"T must have shape (..., 4, 4), got {Ta.shape}")
-        if not np.all(np.isfinite(Ta)):
-            raise InputError("T contains NaN or inf")
+        Ta = self._targets(T)
+        assert self.opw is not None  # checked by _targets
         q8, ok8 = opw_ik(self.opw, Ta)
         q8 = self._polish_last_joint(q8, Ta)
         q, valid = expand_turns(q8, ok8, self.limits.lower, self.limits.upper)
@@ -693,7 +481,7 @@ class Robot:
         out[..., -1] += d
         return out
 
-    def ik_nearest(self, T: Any, q_ref: Any) -> Array:
+    def ik_nearest(self, T: ArrayLike, q_ref: ArrayLike) -> Array:
         """The valid IK solution nearest ``q_ref`` (Euclidean in joint space).
 
         Parameters
@@ -717,10 +505,14 @@ class Robot:
                 f"target at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m is out of reach of "
                 f"{self.name} within its joint bounds"
             )
-        return q[0]
+        one: Array = q[0]
+        return one
 
-    def ik_nearest_batch(self, T: Any, q_ref: Any) -> tuple[Array, NDArray[np.bool_]]:
+    def ik_nearest_batch(self, T: ArrayLike, q_ref: ArrayLike) -> tuple[Array, BoolArray]:
         """Batch twin of :meth:`ik_nearest`: failures come back as a mask.
+
+        The candidates and the rule are those of :meth:`ik` + the nearest valid row; a
+        chain with principal axes takes one compiled pass for both.
 
         Parameters
         ----------
@@ -732,25 +524,26 @@ class Robot:
         q : (..., n) float, rad (NaN where unreachable)
         ok : (...,) bool
         """
-        fast = self._principal
-        if self.opw is not None and fast is not None and self.n_joints == 6:
-            return self._ik_nearest_compiled(T, q_ref, fast)
-        sols = self.ik(T)
-        qr = check_q(q_ref, self.n_joints, "q_ref")
+        Ta = self._targets(T)
+        qr = self._joints(q_ref, "q_ref")
+        fast = self._compiled_ik
+        if fast is not None:
+            return self._nearest_compiled(Ta, qr, fast, path=False)
+        sols = self.ik(Ta)
         d = np.linalg.norm(sols.q - qr[..., None, :], axis=-1)
         d = np.where(sols.valid, d, np.inf)
         k = np.argmin(d, axis=-1)
         q = np.take_along_axis(sols.q, k[..., None, None], axis=-2)[..., 0, :]
         ok = np.isfinite(np.take_along_axis(d, k[..., None], axis=-1)[..., 0])
-        q = np.where(ok[..., None], q, np.nan)
-        return q, ok
+        return np.where(ok[..., None], q, np.nan), ok
 
-    def ik_nearest_path(self, T: Any, q_ref: Any) -> tuple[Array, NDArray[np.bool_]]:
+    def ik_nearest_path(self, T: ArrayLike, q_ref: ArrayLike) -> tuple[Array, BoolArray]:
         """IK along a path of targets, each solution nearest the one before it.
 
         Target k's solution is the valid one nearest the solution of the last reachable
         target before it (``q_ref`` for the first), so that the path stays on one branch:
-        the rule of :meth:`ik_nearest_batch`, chained.
+        the rule of :meth:`ik_nearest_batch`, chained (in one compiled pass where that
+        applies).
 
         Parameters
         ----------
@@ -765,57 +558,50 @@ class Robot:
         Ta = np.asarray(T, dtype=np.float64)
         if Ta.ndim < 3 or Ta.shape[-2:] != (4, 4):
             raise InputError(f"T must have shape (..., P, 4, 4), got {Ta.shape}")
-        fast = self._principal
-        if self.opw is None or fast is None or self.n_joints != 6:
-            ref = check_q(q_ref, self.n_joints, "q_ref")
-            batch = np.broadcast_shapes(Ta.shape[:-3], ref.shape[:-1])
-            q = np.full(batch + Ta.shape[-3:-2] + (self.n_joints,), np.nan)
-            ok = np.zeros(batch + Ta.shape[-3:-2], dtype=bool)
-            for k in range(Ta.shape[-3]):
-                q[..., k, :], ok[..., k] = self.ik_nearest_batch(Ta[..., k, :, :], ref)
-                ref = np.where(ok[..., k, None], q[..., k, :], ref)
-            return q, ok
-        return self._ik_nearest_compiled(Ta, q_ref, fast, path=True)
+        ref = self._joints(q_ref, "q_ref")
+        fast = self._compiled_ik
+        if fast is not None:
+            return self._nearest_compiled(self._targets(Ta), ref, fast, path=True)
+        batch = np.broadcast_shapes(Ta.shape[:-3], ref.shape[:-1])
+        q = np.full(batch + Ta.shape[-3:-2] + (self.n_joints,), np.nan)
+        ok = np.zeros(batch + Ta.shape[-3:-2], dtype=bool)
+        for k in range(Ta.shape[-3]):
+            q[..., k, :], ok[..., k] = self.ik_nearest_batch(Ta[..., k, :, :], ref)
+            ref = np.where(ok[..., k, None], q[..., k, :], ref)
+        return q, ok
 
-    def _ik_nearest_compiled(
-        self, T: Any, q_ref: Any, fast: tuple[Array, Array, Array], path: bool = False
-    ) -> tuple[Array, NDArray[np.bool_]]:
-        """The compiled twin of ``ik`` + nearest selection (same candidates, same rule);
-        with ``path``, of :meth:`ik_nearest_path` (T then has a path axis before (4, 4))."""
+    def _nearest_compiled(
+        self, Ta: Array, qr: Array, fast: tuple[Array, Array, Array], path: bool
+    ) -> tuple[Array, BoolArray]:
+        """The compiled twin of ``ik`` + nearest selection (same candidates, same rule)."""
         from cloudtraj.robot import _kernels
 
-        assert self.opw is not None  # checked by the caller
-        Ta = np.asarray(T, dtype=np.float64)
-        if Ta.shape[-2:] != (4, 4):
-            raise InputError(f"T must have shape (..., 4, 4), got {Ta.shape}")
-        if not np.all(np.isfinite(Ta)):
-            raise InputError("T contains NaN or inf")
-        qr = check_q(q_ref, self.n_joints, "q_ref")
+        o = self.opw
+        assert o is not None  # checked by _targets
         tail = Ta.shape[-3:-2] if path else ()
         batch = np.broadcast_shapes(Ta.shape[: Ta.ndim - 2 - len(tail)], qr.shape[:-1])
         Tf = np.ascontiguousarray(np.broadcast_to(Ta, batch + tail + (4, 4)))
         Tf = Tf.reshape((math.prod(batch),) + tail + (4, 4))
         qf = np.ascontiguousarray(np.broadcast_to(qr, batch + (6,)).reshape(-1, 6))
-        o = self.opw
-        par = np.array([o.a1, o.a2, o.b, o.c1, o.c2, o.c3, o.c4])
         a6 = self.flange[:3, :3].T @ self.axes[-1]
         out_q = np.empty(Tf.shape[:-2] + (6,))
         out_ok = np.empty(Tf.shape[:-2], dtype=np.bool_)
         lim = self.limits
         kernel = _kernels.opw_nearest_path if path else _kernels.opw_nearest
         kernel(
-            par, np.asarray(o.offsets, float), np.asarray(o.signs, float), *fast,
+            o.lengths, np.asarray(o.offsets, float), np.asarray(o.signs, float), *fast,
             self.flange, a6, lim.lower, lim.upper, Tf, qf, out_q, out_ok,
         )  # fmt: skip
         return out_q.reshape(batch + tail + (6,)), out_ok.reshape(batch + tail)
 
-    def within_bounds(self, q: Any) -> Array:
+    def within_bounds(self, q: ArrayLike) -> BoolArray:
         """(..., n) -> (...,) bool: every joint inside its position bounds."""
-        qa = check_q(q, self.n_joints)
-        return np.all((qa >= self.limits.lower) & (qa <= self.limits.upper), axis=-1)
+        qa = self._joints(q)
+        inside: BoolArray = np.all((qa >= self.limits.lower) & (qa <= self.limits.upper), axis=-1)
+        return inside
 
     # ------------------------------------------------------------------ dynamics
-    def balancer_torque(self, q: Any) -> Array:
+    def balancer_torque(self, q: ArrayLike) -> Array:
         """Torque (..., n) N m that the balancing cylinder applies: ``-k sin(q_j)`` on joint j.
 
         Gravity's moment on axis 2 grows like ``-sin(q2)`` as the lower arm tilts (the
@@ -828,7 +614,7 @@ class Robot:
             out[..., self.balancer_joint] = -self.balancer_k * np.sin(qa[..., self.balancer_joint])
         return out
 
-    def inverse_dynamics(self, q: Any, qd: Any, qdd: Any) -> Array:
+    def inverse_dynamics(self, q: ArrayLike, qd: ArrayLike, qdd: ArrayLike) -> Array:
         """Motor torques of eq. 6.1 with the payload, minus the balancer's share, batched.
 
         Parameters
@@ -842,9 +628,9 @@ class Robot:
         tau : (..., n) float, N m
         """
         n = self.n_joints
-        qa = check_q(q, n)
-        qda = check_q(qd, n, "qd")
-        qdda = check_q(qdd, n, "qdd")
+        qa = self._joints(q)
+        qda = self._joints(qd, "qd")
+        qdda = self._joints(qdd, "qdd")
         qa, qda, qdda = np.broadcast_arrays(qa, qda, qdda)
         from cloudtraj.robot import _kernels
 
@@ -865,9 +651,9 @@ class Robot:
 
         return _kernels.chain_terms(self.placements, self.axes)
 
-    def gravity_torque(self, q: Any) -> Array:
+    def gravity_torque(self, q: ArrayLike) -> Array:
         """Static motor torques (..., n) N m holding the arm at ``q``."""
-        qa = check_q(q, self.n_joints)
+        qa = self._joints(q)
         z = np.zeros_like(qa)
         return self.inverse_dynamics(qa, z, z)
 

@@ -1,5 +1,8 @@
 """Pydantic schema of a robot file (YAML). See ``data/irb6640.yaml`` for a commented example.
 
+The ``kinematics.opw`` block validates straight into :class:`cloudtraj.robot.opw.OPWParameters`,
+the type the model uses.
+
 Every number must be finite and within the physical bounds of :mod:`cloudtraj._fields`
 (lengths within 1000 m, angles within two turns, masses <= 1e5 kg, ...).
 """
@@ -24,18 +27,28 @@ from cloudtraj._fields import (
     Vec3,
     Velocity,
 )
+from cloudtraj.robot.opw import OPWParameters
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class BoxSpec(_Strict):
+class LinkBoxSpec(_Strict):
+    """A box of a link: side lengths ``size`` (m) along the base axes, centred on
+    ``center`` (m), given in the base frame with the robot at q = 0 (no rotation).
+
+    Not the cell file's :class:`cloudtraj.workcell.schema.BoxSpec`, which is centred on
+    a pose of its own."""
+
     center: Vec3
     size: Sizes
 
 
-class CylinderSpec(_Strict):
+class LinkCylinderSpec(_Strict):
+    """A cylinder of a link: ``radius`` and ``length`` (m), its axis along the base's
+    ``axis``, centred on ``center`` (m), in the base frame with the robot at q = 0."""
+
     center: Vec3
     radius: Size
     length: Size
@@ -45,8 +58,8 @@ class CylinderSpec(_Strict):
 class Primitive(_Strict):
     """One solid: exactly one of ``box`` or ``cylinder``."""
 
-    box: BoxSpec | None = None
-    cylinder: CylinderSpec | None = None
+    box: LinkBoxSpec | None = None
+    cylinder: LinkCylinderSpec | None = None
 
     @model_validator(mode="after")
     def _one(self) -> Primitive:
@@ -82,29 +95,9 @@ class DHSpec(_Strict):
         return self
 
 
-class OPWSpec(_Strict):
-    a1: Coord
-    a2: Coord
-    b: Coord
-    c1: Coord
-    c2: Coord
-    c3: Coord
-    c4: Coord
-    offsets: list[AngleRad] = [0.0] * 6
-    signs: list[Unit] = [1.0] * 6
-
-    @model_validator(mode="after")
-    def _signs(self) -> OPWSpec:
-        if len(self.offsets) != 6 or len(self.signs) != 6:
-            raise ValueError("OPW 'offsets' and 'signs' need 6 entries each")
-        if any(s not in (1.0, -1.0) for s in self.signs):
-            raise ValueError("OPW 'signs' entries must be +1 or -1")
-        return self
-
-
 class KinematicsSpec(_Strict):
     dh: DHSpec
-    opw: OPWSpec | None = None
+    opw: OPWParameters | None = None
 
 
 class LimitsSpec(_Strict):

@@ -1,0 +1,126 @@
+"""The robot as a value: equality and hashing; the one OPW type; the loaders' public faces."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cloudtraj import InputError, Robot
+from cloudtraj.robot.model import Limits, LinkShape, ShapeKind
+from cloudtraj.robot.opw import OPWParameters
+
+
+def test_robots_compare_and_hash_by_value(robot):
+    again = Robot.irb6640()
+    assert again is not robot
+    assert again == robot and not (again != robot)
+    assert hash(again) == hash(robot)
+    assert len({robot, again}) == 1
+    assert {robot: 1}[again] == 1
+    # any field that differs makes another robot
+    for other in (
+        robot.with_payload(10.0),
+        robot.with_gravity([0.0, -9.81, 0.0]),
+        replace(robot, name="other"),
+        replace(robot, balancer_k=robot.balancer_k + 1.0),
+        replace(robot, opw=None),
+        replace(robot, placements=robot.placements + np.eye(4) * 1e-15),
+        replace(robot, limits=replace(robot.limits, torque=robot.limits.torque * 2)),
+        replace(robot, shapes=robot.shapes[:-1]),
+        replace(robot, joint_names=tuple(robot.joint_names)),  # a tuple is not the list
+    ):
+        assert other != robot and robot != other
+    assert robot.with_payload(10.0) == robot.with_payload(10.0)
+    assert hash(robot.with_payload(10.0)) == hash(robot.with_payload(10.0))
+    assert robot != "irb6640" and robot != robot.limits
+
+
+def test_robot_equality_is_exact_on_arrays(robot):
+    """Arrays compare by value and shape: -0.0 equals 0.0 (and hashes alike); a NaN equals
+    itself, so a robot is equal to itself and to its copy whatever its arrays hold."""
+    g = np.array([0.0, 0.0, -9.81])
+    a = replace(robot, gravity=g)
+    b = replace(robot, gravity=np.array([-0.0, 0.0, -9.81]))
+    assert a == b and hash(a) == hash(b)
+    nan = replace(robot, com=np.where(np.eye(6, 3) > 0, np.nan, robot.com))
+    twin = replace(nan, com=nan.com.copy())
+    assert nan == twin and hash(nan) == hash(twin)
+    assert replace(robot, gravity=g[:2]) != a  # another shape
+
+
+def test_limits_and_shapes_are_values(robot):
+    lim = robot.limits
+    same = Limits(*(np.array(getattr(lim, f)) for f in lim.__dataclass_fields__))
+    assert same == lim and hash(same) == hash(lim)
+    assert replace(lim, lower=lim.lower - 1) != lim
+    s = robot.shapes[1][0]
+    copy = LinkShape(str(s.kind), s.pose.copy(), size=s.size)
+    assert copy == s and hash(copy) == hash(s) and copy.kind is s.kind
+    assert replace(s, pose=s.pose @ np.diag([1.0, 1.0, 1.0, 1.0])) == s
+    assert replace(s, size=(1.0, 2.0, 3.0)) != s
+    assert {k.value for k in ShapeKind} == {"box", "cylinder", "mesh"}
+    with pytest.raises(InputError, match="shape kind must be one of 'box', 'cylinder', 'mesh'"):
+        LinkShape("sphere", np.eye(4))
+
+
+def test_opw_parameters_are_one_validated_type(robot):
+    """The robot file's kinematics.opw block and a detected chain give the same type."""
+    from cloudtraj.robot.opw import opw_from_chain
+
+    assert isinstance(robot.opw, OPWParameters)
+    found = opw_from_chain(robot.placements, robot.axes, robot.flange)
+    assert isinstance(found, OPWParameters)
+    for k in ("a1", "a2", "b", "c1", "c2", "c3", "c4"):
+        assert getattr(found, k) == pytest.approx(getattr(robot.opw, k), abs=1e-12)
+    assert found.signs == robot.opw.signs
+    np.testing.assert_allclose(found.offsets, robot.opw.offsets, atol=1e-15)
+    assert hash(robot.opw) == hash(Robot.irb6640().opw)
+    np.testing.assert_array_equal(robot.opw.lengths, [0.32, -0.2, 0.0, 0.78, 1.075, 1.142, 0.2])
+    good = robot.opw.model_dump()
+    with pytest.raises(ValueError, match="need 6 entries each"):
+        OPWParameters(**{**good, "offsets": (0.0,) * 5})
+    with pytest.raises(ValueError, match=r"must be \+1 or -1"):
+        OPWParameters(**{**good, "signs": (1.0, 1.0, 0.5, 1.0, 1.0, 1.0)})
+    with pytest.raises(ValueError, match=r"\[-1000, 1000\] m"):
+        OPWParameters(**{**good, "c2": 1e308})
+    with pytest.raises(ValueError, match="frozen"):
+        robot.opw.a1 = 0.0  # type: ignore[misc]
+
+
+def test_inertias_with_payload_merge_the_payload_and_are_read_only(robot):
+    bare = robot.inertias_with_payload
+    np.testing.assert_array_equal(bare.mass, robot.mass)
+    loaded = robot.with_payload(100.0, [0.0, 0.0, 0.3]).inertias_with_payload
+    assert loaded.mass[-1] == pytest.approx(robot.mass[-1] + 100.0)
+    np.testing.assert_array_equal(loaded.mass[:-1], robot.mass[:-1])
+    mass, com, inertia = loaded
+    assert com.shape == (6, 3) and inertia.shape == (6, 3, 3)
+    with pytest.raises(ValueError, match="read-only"):
+        mass[0] = 1.0
+
+
+def test_builtin_robots_and_their_data_file(robot, tmp_path):
+    from cloudtraj._io import packaged_file
+    from cloudtraj.robot.yaml_loader import BUILTIN_ROBOTS, builtin_robot
+
+    assert builtin_robot("irb6640") == robot and "irb6640" in BUILTIN_ROBOTS
+    with pytest.raises(InputError, match="no built-in robot 'irb9999'"):
+        builtin_robot("irb9999")
+    with packaged_file("robot", "irb6640.yaml") as path:
+        assert Robot.from_yaml(path) == robot and str(path) == robot.source
+    with pytest.raises(InputError, match="no packaged data file 'nothing.yaml'"):
+        with packaged_file("robot", "nothing.yaml"):
+            pass
+
+
+def test_non_numeric_payload_and_gravity_are_refused(robot):
+    with pytest.raises(InputError, match=r"field 'mass': mass must be a finite number >= 0"):
+        robot.with_payload(-1.0)
+    with pytest.raises(InputError, match=r"field 'mass': mass must be a number >= 0 \(kg\)"):
+        robot.with_payload("heavy")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match=r"field 'com': com must have shape \(3\)"):
+        robot.with_payload(1.0, [0.0, 0.0])
+    with pytest.raises(InputError, match=r"field 'gravity': gravity must be numeric"):
+        robot.with_gravity(["down", 0, 0])
