@@ -237,7 +237,7 @@ def test_transform_concatenate_hull(cloud: PointCloud) -> None:
 def test_the_point_cap_bounds_every_accepted_primitive(monkeypatch, seed: int) -> None:
     """The count computed before sampling is an upper bound: with the cap one below a
     shape's true count the shape is refused, with three times its count it is sampled."""
-    from cloudtraj.geometry import pointcloud as pc
+    from cloudtraj.geometry.pointcloud import sampling as pc  # where the samplers read the cap
 
     rng = np.random.default_rng(seed)
     h = float(rng.uniform(0.02, 0.08))
