@@ -333,3 +333,22 @@ def test_ply_header_must_match_the_data(tmp_path: Path, cloud: PointCloud) -> No
             p.write_bytes(data)
             with pytest.raises(InputError, match=re.escape(p.name) + ".*PLY header declares"):
                 PointCloud.load(p)
+
+
+def test_mesh_subdivision_is_bounded_by_its_work_not_its_estimate(monkeypatch, tmp_path):
+    """Regression: a vertex thrown far off (a corrupt coordinate in a 684-byte STL put one
+    at 6.5 km) makes long triangles whose longest-edge bisection takes many times the leaves
+    the up-front estimate counts (almost 10x at 40 m), and the sampling asked for more than 1 GB.
+    The subdivision counts its work and refuses past the budget (4x the cap in vertices)."""
+    from cloudtraj.geometry.pointcloud import sampling
+
+    box = trimesh.creation.box([0.2, 0.2, 0.2])
+    v = box.vertices.copy()
+    v[0, 0] = -40.0
+    mesh = trimesh.Trimesh(v, box.faces, process=False)
+    path = tmp_path / "corrupt.stl"
+    mesh.export(path)
+    assert len(PointCloud.from_mesh(mesh, 0.05)) > 0  # within the default budget
+    monkeypatch.setattr(sampling, "MAX_CLOUD_POINTS", 200_000)  # 800,000 vertices of work
+    with pytest.raises(InputError, match=r"corrupt\.stl.*subdivide it into more than [\d,]+ "):
+        PointCloud.load(path, spacing=0.05)

@@ -12,7 +12,7 @@ cloud above :data:`MAX_CLOUD_POINTS` before allocating anything.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Literal, NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -275,7 +275,7 @@ def mesh_points(mesh: Geometry, spacing: float, source: str | None = None) -> Fl
         raise InputError("mesh faces index missing vertices", file=src)
     tris = verts[faces]
     _check_mesh_work(tris, 0.6 * h, h, src)
-    samples = np.concatenate([verts, _subdivide_vertices(tris, 0.6 * h)])
+    samples = np.concatenate([verts, _subdivide_vertices(tris, 0.6 * h, h, src)])
     kept = _greedy_thin(np.ascontiguousarray(samples), 0.65 * h)
     out: FloatArray = samples[kept]
     return out
@@ -301,21 +301,32 @@ def _check_mesh_work(tris: NDArray[np.float64], max_edge: float, h: float, src: 
     _check_count(kept, "mesh", h, src)
     # the subdivision holds every leaf's three vertices before thinning: allow 4x the cap
     if not raw <= 4.0 * MAX_CLOUD_POINTS:
-        raise InputError(
-            f"sampling this mesh at spacing {h:g} m would subdivide it into {raw:.3g} vertices "
-            f"before thinning, more than {4 * MAX_CLOUD_POINTS:,} (4x the cap of points per "
-            "cloud); use a larger spacing or a coarser mesh (or set scale: 0.001 for a file in "
-            "millimetres)",
-            file=src,
-        )
+        _refuse_subdivision(f"{raw:.3g}", h, src)
 
 
-def _subdivide_vertices(tris: NDArray[np.float64], max_edge: float) -> NDArray[np.float64]:
+def _refuse_subdivision(count: str, h: float, src: str | None) -> NoReturn:
+    raise InputError(
+        f"sampling this mesh at spacing {h:g} m would subdivide it into {count} vertices "
+        f"before thinning, more than {4 * MAX_CLOUD_POINTS:,} (4x the cap of points per "
+        "cloud); use a larger spacing or a coarser mesh (or set scale: 0.001 for a file in "
+        "millimetres)",
+        file=src,
+    )
+
+
+def _subdivide_vertices(
+    tris: NDArray[np.float64], max_edge: float, h: float, src: str | None
+) -> NDArray[np.float64]:
     """Bisect triangles along their longest edge until every edge is <= max_edge.
 
-    Returns the vertices of all resulting triangles (with duplicates).
+    Returns the vertices of all resulting triangles (with duplicates). The work is counted
+    as it goes: a mesh whose triangles would exceed the budget of :func:`_check_mesh_work`
+    (4x the cap in vertices) is refused before the next level is built, whatever the
+    estimate said (a sliver's longest-edge bisection can take many times more leaves than
+    its length suggests).
     """
     done: list[NDArray[np.float64]] = []
+    n_done = 0
     work = tris
     while len(work):
         e0 = np.linalg.norm(work[:, 1] - work[:, 2], axis=1)
@@ -324,9 +335,12 @@ def _subdivide_vertices(tris: NDArray[np.float64], max_edge: float) -> NDArray[n
         el = np.stack([e0, e1, e2], axis=1)
         big = el.max(axis=1) > max_edge
         done.append(work[~big].reshape(-1, 3))
+        n_done += len(work) - int(np.count_nonzero(big))
         work = work[big]
         if not len(work):
             break
+        if 3 * (n_done + 2 * len(work)) > 4 * MAX_CLOUD_POINTS:
+            _refuse_subdivision(f"more than {3 * (n_done + 2 * len(work)):,}", h, src)
         k = np.argmax(el[big], axis=1)  # edge opposite vertex k is longest
         n = len(work)
         r = np.arange(n)
