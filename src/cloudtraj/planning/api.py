@@ -25,6 +25,8 @@ from cloudtraj.planning.request import PlanOptions, PlanRequest
 from cloudtraj.planning.result import PlanMetrics, PlanResult, PlanVerification, SearchInfo
 from cloudtraj.planning.verify import verify_profile
 from cloudtraj.status import Status
+from cloudtraj.trajectory.profiles import QUINTIC_PEAK_ACCELERATION_4DP as _KA
+from cloudtraj.trajectory.profiles import QUINTIC_PEAK_VELOCITY as _KV
 
 if TYPE_CHECKING:
     from cloudtraj.workcell.cell import Workcell
@@ -156,9 +158,7 @@ def problems_for(
     box[0, 2] = max(box[0, 2], 0.2)
     lim = cell.robot.limits
     dq = np.abs(q1 - q0)
-    T_ref = float(
-        np.max(np.maximum(1.875 * dq / lim.velocity, np.sqrt(5.7735 * dq / lim.acceleration)))
-    )
+    T_ref = float(np.max(np.maximum(_KV * dq / lim.velocity, np.sqrt(_KA * dq / lim.acceleration))))
     p = n_via_for(profile, n_via)
     w_max = opts.w_max or max(8.0 * max(T_ref, 0.5) / (p + 1), 4 * opts.w_min)
     problem = PlanProblem(

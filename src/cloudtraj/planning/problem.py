@@ -37,6 +37,8 @@ from numpy.typing import NDArray
 
 from cloudtraj.errors import InputError
 from cloudtraj.trajectory.piecewise import PiecewisePolynomial
+from cloudtraj.trajectory.profiles import QUINTIC_PEAK_ACCELERATION_4DP as _KA
+from cloudtraj.trajectory.profiles import QUINTIC_PEAK_VELOCITY as _KV
 
 Array = NDArray[np.float64]
 
@@ -776,9 +778,7 @@ class PlanProblem:
         dq = np.abs(self.q_goal - self.q_start)
         T = float(
             np.max(
-                np.maximum.reduce(
-                    [1.875 * dq / lim.velocity, np.sqrt(5.7735 * dq / lim.acceleration)]
-                )
+                np.maximum.reduce([_KV * dq / lim.velocity, np.sqrt(_KA * dq / lim.acceleration)])
             )
         )
         T = max(T * 1.2, self.w_bounds[0] * (self.p + 1))

@@ -25,14 +25,19 @@ from scipy.optimize import minimize
 from cloudtraj._validate import as_float_array
 from cloudtraj.errors import InputError, NoPlanError
 from cloudtraj.trajectory.bspline import QuinticBSpline
+from cloudtraj.trajectory.profiles import (
+    QUINTIC_PEAK_ACCELERATION,
+    QUINTIC_PEAK_JERK,
+    QUINTIC_PEAK_VELOCITY,
+)
 from cloudtraj.trajectory.retime import Fallback
 
 __all__ = ["retime_bspline", "RetimeInfo", "RetimedBSpline", "feasible_scale"]
 
 FloatArray = NDArray[np.float64]
 
-# Rest-to-rest quintic peak factors: v = 1.875 Δ/T, a = 5.7735 Δ/T², j = 60 Δ/T³.
-_KV, _KA, _KJ = 1.875, 10.0 / np.sqrt(3.0), 60.0
+# Rest-to-rest quintic peak factors: v = 15/8 Δ/T, a = 10/sqrt(3) Δ/T², j = 60 Δ/T³.
+_KV, _KA, _KJ = QUINTIC_PEAK_VELOCITY, QUINTIC_PEAK_ACCELERATION, QUINTIC_PEAK_JERK
 
 
 @dataclass(frozen=True)

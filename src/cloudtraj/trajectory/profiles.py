@@ -10,6 +10,9 @@ over leading axes ``...``: positions ``(..., n)``, times ``(...,)``, broadcast t
 
 from __future__ import annotations
 
+import math
+from typing import Final
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -17,9 +20,35 @@ from cloudtraj._validate import as_float_array
 from cloudtraj.errors import InputError
 from cloudtraj.trajectory.piecewise import PiecewisePolynomial
 
-__all__ = ["Quintic", "TwoQuintics", "SexticVia"]
+__all__ = [
+    "Quintic",
+    "TwoQuintics",
+    "SexticVia",
+    "QUINTIC_PEAK_VELOCITY",
+    "QUINTIC_PEAK_ACCELERATION",
+    "QUINTIC_PEAK_JERK",
+    "QUINTIC_PEAK_ACCELERATION_4DP",
+]
 
 FloatArray = NDArray[np.float64]
+
+# The peaks of the rest-to-rest quintic q(t) = q0 + D (10 s^3 - 15 s^4 + 6 s^5), s = t / T:
+#   velocity      30 s^2 (1 - s)^2 D/T,         largest at s = 1/2:             15/8 D/T;
+#   acceleration  60 s (1 - s)(1 - 2 s) D/T^2,  at s = 1/2 -+ 1/(2 sqrt 3):     10/sqrt(3) D/T^2;
+#   jerk          60 (1 - 6 s + 6 s^2) D/T^3,   largest at s = 0 and 1:         60 D/T^3.
+# So the quickest rest-to-rest quintic over D under limits v, a, j takes
+# T = max(15/8 D/v, sqrt(10/sqrt(3) D/a), cbrt(60 D/j)).
+
+#: Peak |velocity| of a rest-to-rest quintic over D in T, in units of D/T: 15/8.
+QUINTIC_PEAK_VELOCITY: Final = 15.0 / 8.0
+#: Peak |acceleration|, in units of D/T^2: 10/sqrt(3) (5.773502...).
+QUINTIC_PEAK_ACCELERATION: Final = 10.0 / math.sqrt(3.0)
+#: Peak |jerk|, in units of D/T^3: 60.
+QUINTIC_PEAK_JERK: Final = 60.0
+#: :data:`QUINTIC_PEAK_ACCELERATION` to four decimals, as the planner's duration estimates
+#: (the search bounds and the first candidate) have always used it; kept so that plans stay
+#: bit-identical. The difference, 5e-7 relative in the estimate, is immaterial.
+QUINTIC_PEAK_ACCELERATION_4DP: Final = 5.7735
 
 
 def _joint_arrays(**arrays: ArrayLike) -> tuple[list[FloatArray], int]:
