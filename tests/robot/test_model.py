@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from dataclasses import replace
 
 import numpy as np
@@ -35,6 +36,9 @@ def test_robots_compare_and_hash_by_value(robot):
     assert robot.with_payload(10.0) == robot.with_payload(10.0)
     assert hash(robot.with_payload(10.0)) == hash(robot.with_payload(10.0))
     assert robot != "irb6640" and robot != robot.limits
+    # a robot sent to a worker process comes back the same value
+    back = pickle.loads(pickle.dumps(robot))
+    assert back == robot and hash(back) == hash(robot) and back.shapes[0][0].kind is ShapeKind.BOX
 
 
 def test_robot_equality_is_exact_on_arrays(robot):
