@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pickle
-from dataclasses import replace
+from dataclasses import FrozenInstanceError, replace
 
 import numpy as np
 import pytest
@@ -82,14 +82,13 @@ def test_opw_parameters_are_one_validated_type(robot):
     np.testing.assert_allclose(found.offsets, robot.opw.offsets, atol=1e-15)
     assert hash(robot.opw) == hash(Robot.irb6640().opw)
     np.testing.assert_array_equal(robot.opw.lengths, [0.32, -0.2, 0.0, 0.78, 1.075, 1.142, 0.2])
-    good = robot.opw.model_dump()
     with pytest.raises(ValueError, match="need 6 entries each"):
-        OPWParameters(**{**good, "offsets": (0.0,) * 5})
+        replace(robot.opw, offsets=(0.0,) * 5)
     with pytest.raises(ValueError, match=r"must be \+1 or -1"):
-        OPWParameters(**{**good, "signs": (1.0, 1.0, 0.5, 1.0, 1.0, 1.0)})
+        replace(robot.opw, signs=(1.0, 1.0, 0.5, 1.0, 1.0, 1.0))
     with pytest.raises(ValueError, match=r"\[-1000, 1000\] m"):
-        OPWParameters(**{**good, "c2": 1e308})
-    with pytest.raises(ValueError, match="frozen"):
+        replace(robot.opw, c2=1e308)
+    with pytest.raises(FrozenInstanceError):
         robot.opw.a1 = 0.0  # type: ignore[misc]
 
 

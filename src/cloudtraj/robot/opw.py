@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, model_validator
+from pydantic import ConfigDict, model_validator
+from pydantic.dataclasses import dataclass
 
 from cloudtraj._fields import AngleRad, Coord, Unit
 
@@ -30,11 +31,13 @@ Array = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 
-class OPWParameters(BaseModel):
+@dataclass(frozen=True, kw_only=True, config=ConfigDict(extra="forbid"))
+class OPWParameters:
     """Geometry of an ortho-parallel 6R arm with a spherical wrist (Brandstötter 2014).
 
-    Frozen and validated on construction (the bounds of :mod:`cloudtraj._fields`), so that
-    the ``kinematics.opw`` block of a robot file and a detected chain give the same type.
+    A frozen dataclass validated on construction by pydantic (the bounds of
+    :mod:`cloudtraj._fields`), so that the ``kinematics.opw`` block of a robot file and a
+    detected chain give the same type.
 
     Attributes
     ----------
@@ -46,8 +49,6 @@ class OPWParameters(BaseModel):
         ``q = sign * theta + offset``. The flange frame is the OPW end-effector frame: at
         the OPW zero pose (both arms vertical) it is aligned with the base.
     """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     a1: Coord
     a2: Coord
