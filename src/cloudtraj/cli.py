@@ -29,12 +29,13 @@ from cloudtraj._limits import (
     MAX_VIA,
     MIN_DT,
 )
+from cloudtraj.planning.modes import Lead, Orientation, Profile
 from cloudtraj.status import Status
 
 if TYPE_CHECKING:
     from cloudtraj.batch import JobResult, Progress
 
-PROFILES = ("quintic", "quintic-via", "sextic-via", "bspline")
+PROFILES = tuple(p.value for p in Profile)
 
 #: The exit code of a plan's status (and of an error's): 0 done, 1 no feasible plan or a
 #: failure, 130 Ctrl-C. (``batch`` counts an infeasible job as a result: it exits 0.)
@@ -374,9 +375,9 @@ def plan_cmd(
         _float_in("--dt", dt, MIN_DT, MAX_DT)
         _int_in("--processes", processes, 1, MAX_PROCESSES)
         _int_in("--seed", seed, 0, MAX_SEED)
-        if orientation not in ("slerp", "joint"):
+        if orientation not in tuple(Orientation):
             _bad("--orientation", "expected slerp or joint", orientation)
-        if lead not in ("wrist", "flange", "tcp"):
+        if lead not in tuple(Lead):
             _bad("--lead", "expected wrist, flange or tcp", lead)
         if from_ == to:
             _bad("--to", "is the start station: a transfer needs two different stations", to)

@@ -20,7 +20,7 @@ from cloudtraj.planning.optimize import (
     time_scale,
 )
 from cloudtraj.planning.parallel import SharedEvaluation, usable_processes
-from cloudtraj.planning.problem import CONSTRAINTS, PlanProblem, n_via_for
+from cloudtraj.planning.problem import PlanProblem, n_via_for
 from cloudtraj.planning.request import PlanOptions, PlanRequest
 from cloudtraj.planning.result import PlanMetrics, PlanResult, PlanVerification, SearchInfo
 from cloudtraj.planning.verify import verify_profile
@@ -273,7 +273,9 @@ def _finish(
     traj = d.traj[0]
     r = problem.evaluate(x[None])
     g = r["G"][0]
-    ver, (t, smp) = verify_profile(cell, traj, request.options.verify_dt)
+    ver, (t, smp) = verify_profile(
+        cell, traj, request.options.verify_dt, constraints=problem.constraints
+    )
     tcp = cell.tcp_positions(smp.q)
     path_len = float(np.linalg.norm(np.diff(tcp, axis=0), axis=1).sum())
     viol = [v.message() for v in ver.violations]
@@ -285,7 +287,7 @@ def _finish(
     elif feasible:
         status, msg = Status.FEASIBLE, ver.summary()
     else:
-        worst = CONSTRAINTS[int(np.argmax(g))]
+        worst = problem.constraint_names[int(np.argmax(g))]
         status = Status.INFEASIBLE
         msg = "no feasible candidate found; " + ("; ".join(viol[:3]) or f"{worst} violated")
     metrics = PlanMetrics(

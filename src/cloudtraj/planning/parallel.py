@@ -29,13 +29,17 @@ import signal
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any
+from contextlib import ExitStack
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cloudtraj.errors import InputError
 
-_PROBLEMS: dict[int, Any] = {}  # what forked children evaluate, by id
+if TYPE_CHECKING:
+    from cloudtraj.planning.problem import PlanProblem
+
+_PROBLEMS: dict[int, PlanProblem] = {}  # what forked children evaluate, by id
 SPIN_S = 0.02  # s, how long a waiting process polls its pipe before it blocks (see above)
 
 
@@ -71,7 +75,7 @@ def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
         key, X, near = msg
         try:
             t0 = time.perf_counter()
-            out = _PROBLEMS[key]._evaluate(X, near)
+            out = _PROBLEMS[key].evaluate_here(X, near)
             conn.send(("ok", out, time.perf_counter() - t0))
         except Exception as exc:  # handed to the parent, which raises it
             conn.send(("error", exc, 0.0))
@@ -80,7 +84,8 @@ def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
 class SharedEvaluation:
     """While entered, ``problem.evaluate`` of each given problem splits populations of at
     least ``2 * MIN_CHUNK`` candidates over this process and ``processes - 1`` forked ones,
-    in shares that learn to finish together (:meth:`_learn`).
+    in shares that learn to finish together (:meth:`_learn`): each problem's evaluation is
+    :meth:`~cloudtraj.planning.problem.PlanProblem.delegated` to it.
 
     Each child has a pipe of its own (no lock is shared, so a child that dies, killed or
     out of memory, cannot block the others): the parent sees it die as the end of its
@@ -94,10 +99,11 @@ class SharedEvaluation:
 
     MIN_CHUNK = 8
 
-    def __init__(self, problems: Sequence[Any], processes: int) -> None:
+    def __init__(self, problems: Sequence[PlanProblem], processes: int) -> None:
         self.problems = list(problems)
         self.processes = max(1, int(processes))
         self._children: list[tuple[Any, Any]] = []  # (process, its pipe's end here)
+        self._delegation = ExitStack()
         # each process's share of a population (running average; see _deal and _learn)
         self._share = np.full(self.processes, 1.0 / self.processes)
 
@@ -113,12 +119,12 @@ class SharedEvaluation:
                 there.close()
                 self._children.append((proc, here))
             for p in self.problems:
-                p._shared = self
+                self._delegation.enter_context(p.delegated(self))
         return self
 
     def __exit__(self, *exc: object) -> None:
+        self._delegation.close()
         for p in self.problems:
-            p._shared = None
             _PROBLEMS.pop(id(p), None)
         self._close()
 
@@ -137,19 +143,19 @@ class SharedEvaluation:
         self._children = []
 
     def evaluate(
-        self, problem: Any, X: np.ndarray, near: np.ndarray | None = None
+        self, problem: PlanProblem, X: np.ndarray, near: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
-        """``problem._evaluate(X, near)``, in chunks over the processes."""
+        """``problem.evaluate_here(X, near)``, in chunks over the processes."""
         n = min(len(self._children) + 1, len(X) // self.MIN_CHUNK)
         if n <= 1:
-            return problem._evaluate(X, near)
+            return problem.evaluate_here(X, near)
         owner = self._deal(len(X), n)
         busy = self._children[: n - 1]
         try:
             for i, (_, conn) in enumerate(busy, start=1):
                 conn.send((id(problem), X[owner == i], near))
             t0 = time.perf_counter()
-            parts = [problem._evaluate(X[owner == 0], near)]
+            parts = [problem.evaluate_here(X[owner == 0], near)]
             seconds = [time.perf_counter() - t0]
             for _, conn in busy:
                 status, value, s = _recv(conn)
@@ -160,7 +166,7 @@ class SharedEvaluation:
         except (EOFError, OSError):
             # a child died: go on in this process alone
             self._close()
-            return problem._evaluate(X, near)
+            return problem.evaluate_here(X, near)
         self._learn(owner, np.array(seconds))
         out = {}
         for k, first in parts[0].items():

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from cloudtraj._limits import MAX_SEED
 from cloudtraj.errors import InputError, NoPlanError
+from cloudtraj.planning.modes import Lead, Orientation, Profile, ViaSpace, parse
 
 if TYPE_CHECKING:
     from cloudtraj.workcell.cell import Workcell
@@ -72,8 +73,8 @@ class PlanOptions:
     generations: int = 150
     dt: float = 0.025
     path_step: float = 0.02
-    via_space: str = "auto"
-    lead: str = "wrist"
+    via_space: ViaSpace | str = ViaSpace.AUTO
+    lead: Lead | str = Lead.WRIST
     via_margin: float = 0.6
     w_min: float = 0.1
     w_max: float | None = None
@@ -82,7 +83,7 @@ class PlanOptions:
     output_dt: float = 0.01
     precise: bool = True
     collision: bool = True
-    orientation: str = "slerp"
+    orientation: Orientation | str = Orientation.SLERP
 
     def __post_init__(self) -> None:
         for name in ("pop_size", "generations"):
@@ -92,21 +93,17 @@ class PlanOptions:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and np.isfinite(v)):
                 raise InputError("must be a finite number > 0", field=name, value=v)
-        if self.via_space not in ("auto", "cartesian", "joint"):
-            raise InputError(
-                "must be auto, cartesian or joint", field="via_space", value=self.via_space
-            )
-        if self.orientation not in ("slerp", "joint"):
-            raise InputError("must be slerp or joint", field="orientation", value=self.orientation)
-        if self.lead not in ("wrist", "flange", "tcp"):
-            raise InputError("must be wrist, flange or tcp", field="lead", value=self.lead)
+        # the string modes become their enums here, once
+        object.__setattr__(self, "via_space", parse(ViaSpace, self.via_space, "via_space"))
+        object.__setattr__(self, "orientation", parse(Orientation, self.orientation, "orientation"))
+        object.__setattr__(self, "lead", parse(Lead, self.lead, "lead"))
 
-    def resolved_via_space(self, profile: str) -> str:
+    def resolved_via_space(self, profile: str) -> ViaSpace:
         """``via_space`` for a profile: "auto" is "joint" for the B-spline, else
         "cartesian" (the chapter's lead-point via-point)."""
-        if self.via_space != "auto":
-            return self.via_space
-        return "joint" if profile == "bspline" else "cartesian"
+        if self.via_space != ViaSpace.AUTO:
+            return ViaSpace(self.via_space)
+        return ViaSpace.JOINT if profile == Profile.BSPLINE else ViaSpace.CARTESIAN
 
 
 # ---------------------------------------------------------------------------- identity

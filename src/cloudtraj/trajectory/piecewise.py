@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from cloudtraj._validate import as_float_array
 from cloudtraj.errors import InputError
 
-__all__ = ["PiecewisePolynomial", "Samples", "Peaks"]
+__all__ = ["PiecewisePolynomial", "Samples", "Peaks", "GridSamples"]
 
 FloatArray = NDArray[np.float64]
 
@@ -64,6 +64,26 @@ class Peaks(NamedTuple):
     qd: FloatArray
     qdd: FloatArray
     qddd: FloatArray
+
+
+class GridSamples(NamedTuple):
+    """A batch sampled on per-member grids (:meth:`PiecewisePolynomial.sample_grids`),
+    the members' samples stored one after the other (members in C order of the batch).
+
+    Attributes
+    ----------
+    counts : (B,) int — K_b, the samples of member b
+    offsets : (B + 1,) int — member b's samples are rows ``offsets[b]:offsets[b + 1]``
+    q : (sum K, n) float, rad
+    qd : (sum K, n) float, rad/s
+    qdd : (sum K, n) float, rad/s²
+    """
+
+    counts: NDArray[np.int64]
+    offsets: NDArray[np.int64]
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
 
 
 def _falling(k: np.ndarray, nu: int) -> np.ndarray:
@@ -505,3 +525,95 @@ class PiecewisePolynomial:
             peak = np.max(vals, axis=-1)
             out.append(peak if per_segment else np.max(peak, axis=-2))
         return Peaks(*out)
+
+    # ------------------------------------------------------------------ compiled batch kernels
+    def _flat(self) -> tuple[FloatArray, FloatArray]:
+        """coeffs (B, S, n, d + 1) and breaks (B, S + 1), contiguous, batch flattened."""
+        coeffs = np.ascontiguousarray(self.coeffs).reshape((-1,) + self.coeffs.shape[-3:])
+        breaks = np.ascontiguousarray(self.breaks).reshape(-1, self.breaks.shape[-1])
+        return coeffs, breaks
+
+    def sample_grids(self, dt: float) -> GridSamples:
+        """Each member sampled on its own uniform grid, by a compiled kernel.
+
+        Member b gets ``K_b = ceil(T_b / dt) + 1`` samples at ``t_k = k T_b / (K_b - 1)``,
+        so that its samples do not depend on the other members (unlike :meth:`t_grid`,
+        whose K is the longest member's). The values are :meth:`sample`'s at those times
+        (to rounding: a Horner scheme per sample).
+
+        Parameters
+        ----------
+        dt : float, s — the largest step, > 0
+
+        Returns
+        -------
+        GridSamples — q, qd, qdd (sum K, n) and the counts and offsets of the members
+        """
+        if not (dt > 0 and math.isfinite(dt)):
+            raise InputError("dt must be a finite number > 0 (s)", field="dt", value=dt)
+        from cloudtraj.trajectory._kernels import grid_samples
+
+        coeffs, breaks = self._flat()
+        K = np.ceil(breaks[:, -1] / dt).astype(np.int64) + 1
+        offs = np.zeros(len(K) + 1, dtype=np.int64)
+        np.cumsum(K, out=offs[1:])
+        q, qd, qdd = (np.empty((int(offs[-1]), self.n_joints)) for _ in range(3))
+        grid_samples(coeffs, breaks, K, offs, q, qd, qdd)
+        return GridSamples(K, offs, q, qd, qdd)
+
+    def derivative_peaks(self, nus: tuple[int, ...] = (1, 2)) -> FloatArray:
+        """Exact peak magnitudes ``max_t |q_j^(nu)(t)|`` by a compiled kernel.
+
+        The same quantity as :meth:`peaks` (to about 1e-12 relative), by another method:
+        each segment's derivative, normalised to [0, 1], is maximised at its ends and at
+        the sign changes of its own derivative, found bottom up along the derivatives by
+        bracketed regula falsi (no companion matrices). It is the planner's hot path.
+
+        Parameters
+        ----------
+        nus : tuple of int, each >= 1 — derivative orders (1: velocity, 2: acceleration,
+            3: jerk); an order above the degree gives 0
+
+        Returns
+        -------
+        (len(nus), ..., n) float, rad/s^nu
+        """
+        if not nus or any(not isinstance(v, int | np.integer) or v < 1 for v in nus):
+            raise InputError("nus must be derivative orders >= 1", field="nus", value=nus)
+        from cloudtraj.trajectory._kernels import derivative_peaks
+
+        coeffs, breaks = self._flat()
+        out = np.empty((len(nus), len(coeffs), self.n_joints))
+        derivative_peaks(coeffs, breaks, np.asarray(nus, dtype=np.int64), out)
+        return out.reshape((len(nus),) + self.batch_shape + (self.n_joints,))
+
+    def positions_at_fractions(self, members: ArrayLike, u: ArrayLike) -> FloatArray:
+        """Positions at fractions of the members' motions, by a compiled kernel.
+
+        A fraction, unlike a time, does not change when a motion is traversed faster: at
+        the same u, a uniformly time-scaled member is at the same configuration.
+
+        Parameters
+        ----------
+        members : (R,) int — the member (flat index into the batch) of each request
+        u : (R,) float — its fraction of the motion, clipped to [0, 1] (time ``u T``)
+
+        Returns
+        -------
+        (R, n) float, rad
+        """
+        from cloudtraj.trajectory._kernels import fraction_positions
+
+        coeffs, breaks = self._flat()
+        m = np.ascontiguousarray(members, dtype=np.int64)
+        uu = np.ascontiguousarray(u, dtype=np.float64)
+        if m.shape != uu.shape or m.ndim != 1:
+            raise InputError(
+                f"members and u must have the same shape (R,), got {m.shape} and {uu.shape}",
+                field="u",
+            )
+        if len(m) and (m.min() < 0 or m.max() >= len(coeffs)):
+            raise InputError(f"members must index the batch of {len(coeffs)}", field="members")
+        q = np.empty((len(uu), self.n_joints))
+        fraction_positions(coeffs, breaks, m, uu, q)
+        return q

@@ -1,0 +1,616 @@
+"""The constraints of a transfer, one class each, shared by the search and the verification.
+
+A :class:`Constraint` has a name, a unit, and two faces:
+
+* :meth:`Constraint.search`: the batched, normalized violation the GA ranks by
+  (pymoo's rule: g > 0 is violated), one column of
+  :meth:`~cloudtraj.planning.problem.PlanProblem.evaluate`'s ``G``, from a
+  :class:`SearchBatch` (the decoded population and the intermediate results its
+  constraints share: exact derivative peaks, samples on each candidate's own grid of step
+  ``dt``, torques on them, each computed once on first use);
+* :meth:`Constraint.verify`: the exact check of one trajectory on the dense (1 ms)
+  samples of :func:`~cloudtraj.planning.verify.verify`, from a :class:`Sampled`, giving a
+  :class:`Check` (the :class:`Violation` found, and the constraint's measure).
+
+So the search and the final check judge each limit by the same object and cannot drift
+apart, and adding a constraint is adding one class (as TOPP-RA's ``constraint`` package
+keeps one class per constraint behind a common interface, each computing its own part
+from the shared path and grid).
+
+The search's constraints, in the order of ``G``'s columns (:func:`search_constraints`):
+
+0. :class:`Reach`: 1 per via-point with no IK solution within the position bounds;
+1. :class:`PositionBounds`: on samples, max over joints and time of the excess over the
+   bound / span;
+2. :class:`Velocity` (eq. 6.3): exact peak / limit - 1;  3. :class:`Acceleration` (eq.
+   6.4), exact;  (:class:`Jerk`, exact, only when given a limit: off by default);
+4. :class:`Torque` (eq. 6.5), on samples, through inverse dynamics with the tool and
+   payload;
+5. :class:`Collision` (eq. 6.6 and the precise phase, swept between samples; see
+   :class:`~cloudtraj.planning.swept.SweptCollision`): the fraction of samples in contact
+   plus the missing swept clearance / 0.05 m.
+
+Verification fails closed: a NaN or inf in a quantity a constraint judges is a violation
+of its own, ``"non-finite"``, that names the quantity and where it is
+(:meth:`Sampled.non_finite`), never a silent pass (``nan > limit`` is False).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from functools import cached_property
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cloudtraj.errors import InputError
+
+if TYPE_CHECKING:
+    from cloudtraj.planning.cell_protocol import PlanningCell
+    from cloudtraj.planning.problem import Decoded, PlanProblem
+    from cloudtraj.planning.swept import SweptCollision
+    from cloudtraj.robot.model import Robot
+    from cloudtraj.trajectory.piecewise import GridSamples, Peaks, PiecewisePolynomial
+
+__all__ = [
+    "ConstraintName",
+    "Violation",
+    "Check",
+    "SearchBatch",
+    "Sampled",
+    "Constraint",
+    "Reach",
+    "PositionBounds",
+    "Velocity",
+    "Acceleration",
+    "Jerk",
+    "Torque",
+    "Collision",
+    "search_constraints",
+    "verification_constraints",
+]
+
+Array = NDArray[np.float64]
+
+
+class ConstraintName(StrEnum):
+    """What a constraint or a :class:`Violation` is about (its ``constraint`` field)."""
+
+    REACH = "reach"
+    POSITION = "position"
+    VELOCITY = "velocity"
+    ACCELERATION = "acceleration"
+    JERK = "jerk"
+    TORQUE = "torque"
+    COLLISION = "collision"
+    NON_FINITE = "non-finite"  #: a NaN or inf where a number is judged
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One failed constraint: what, where (time s, joint 1-based or pair), value and limit,
+    in ``unit``."""
+
+    constraint: ConstraintName
+    time_s: float
+    where: str
+    value: float
+    limit: float
+    unit: str = ""
+
+    @property
+    def ratio(self) -> float:
+        return self.value / self.limit if self.limit else float("inf")
+
+    def message(self) -> str:
+        if self.constraint == ConstraintName.NON_FINITE:
+            at = "" if not np.isfinite(self.time_s) else f" at t = {self.time_s:.3f} s"
+            return (
+                f"non-finite {self.where}{at}: {self.value} (NaN or inf cannot be verified, "
+                "so the plan is not feasible)"
+            )
+        if self.constraint == ConstraintName.COLLISION:
+            return (
+                f"collision at t = {self.time_s:.3f} s: {self.where}, clearance "
+                f"{self.value:.4f} m < margin {self.limit:.4f} m"
+            )
+        unit = self.unit
+        return (
+            f"{self.constraint} at t = {self.time_s:.3f} s, {self.where}: |{self.value:.4g}| "
+            f"{unit} exceeds {self.limit:.4g} {unit} ({100 * (self.ratio - 1):.2f} % over)"
+        )
+
+
+@dataclass(frozen=True)
+class Check:
+    """One constraint's verdict on dense samples.
+
+    violations : the violations found (empty: it holds)
+    measure : the constraint's figure, as its class says: for a joint limit the peak
+        |value| / limit per joint (n,), NaN where unknown; for the position bounds the
+        largest excess over them per joint (n,), rad (negative inside); for the collision
+        the least clearance (), m, NaN where unknown
+    """
+
+    name: ConstraintName
+    violations: tuple[Violation, ...]
+    measure: Array
+
+    @property
+    def passed(self) -> bool:
+        return not self.violations
+
+
+class SearchBatch:
+    """A decoded population as its constraints' search violations see it.
+
+    What several constraints use is computed on first use and kept: the exact peaks of
+    the derivatives (:meth:`peak`, all the orders the constraints need in one pass), the
+    samples on each candidate's own grid of step ``problem.dt`` (:attr:`samples`, so a
+    candidate's values do not depend on the rest of the batch) and the torques on them
+    (:attr:`torque`).
+
+    Attributes
+    ----------
+    problem : PlanProblem
+    decoded : Decoded — the population (pop candidates)
+    near : (n_var,) float or None — a candidate close to those of the batch (see
+        :meth:`PlanProblem.evaluate`)
+    open : (pop,) bool — the candidates the costly constraints test (set by the problem:
+        those that pass every prefilter, with ``cheap_first``)
+    clearance : (pop,) float, m — the swept clearances, NaN where not computed (set by
+        :class:`Collision`)
+    """
+
+    def __init__(
+        self,
+        problem: PlanProblem,
+        decoded: Decoded,
+        near: Array | None,
+        peak_orders: Sequence[int] = (1, 2),
+    ) -> None:
+        self.problem = problem
+        self.decoded = decoded
+        self.near = near
+        self.pop = len(decoded.w)
+        self.open = np.ones(self.pop, dtype=bool)
+        self.clearance = np.full(self.pop, np.nan)
+        self._orders = tuple(sorted(set(peak_orders)))
+        self._peaks: dict[int, Array] = {}
+
+    @property
+    def robot(self) -> Robot:
+        return self.problem.robot
+
+    @property
+    def traj(self) -> PiecewisePolynomial:
+        """The candidates' trajectories, batch (pop,)."""
+        return self.decoded.traj
+
+    def peak(self, nu: int) -> Array:
+        """Exact ``max_t |q^(nu)|`` (pop, n), rad/s^nu
+        (:meth:`PiecewisePolynomial.derivative_peaks`)."""
+        if nu not in self._peaks:
+            orders = self._orders if nu in self._orders else (nu,)
+            for k, v in zip(orders, self.traj.derivative_peaks(orders), strict=True):
+                self._peaks[k] = v
+        return self._peaks[nu]
+
+    @cached_property
+    def samples(self) -> GridSamples:
+        """q, qd, qdd (sum K, n) of each candidate on its own grid of step <= dt."""
+        return self.traj.sample_grids(self.problem.dt)
+
+    @cached_property
+    def torque(self) -> Array:
+        """Joint torques (sum K, n), N m, on :attr:`samples` (eq. 6.1)."""
+        s = self.samples
+        return self.robot.inverse_dynamics(s.q, s.qd, s.qdd)
+
+
+class Sampled:
+    """One trajectory's dense samples as its constraints' verification sees them.
+
+    Parameters
+    ----------
+    cell : PlanningCell
+    t : (K,) float, s
+    q, qd, qdd : (K, n) float — rad, rad/s, rad/s²
+    qddd : (K, n) float, rad/s³, or None (then taken from ``traj`` where needed)
+    traj : the unbatched trajectory, or None — its exact :meth:`peaks` are checked too
+    tol : relative (and, for positions, absolute) tolerance of every limit
+    """
+
+    def __init__(
+        self,
+        cell: PlanningCell,
+        t: Array,
+        q: Array,
+        qd: Array,
+        qdd: Array,
+        qddd: Array | None = None,
+        traj: PiecewisePolynomial | None = None,
+        tol: float = 1e-9,
+    ) -> None:
+        self.cell = cell
+        self.t, self.q, self.qd, self.qdd, self._qddd = t, q, qd, qdd, qddd
+        self.traj = traj
+        self.tol = tol
+
+    @property
+    def robot(self) -> Robot:
+        return self.cell.robot
+
+    @cached_property
+    def qddd(self) -> Array:
+        """Jerk samples (K, n), rad/s³: given, else the trajectory's at t."""
+        if self._qddd is not None:
+            return self._qddd
+        if self.traj is None:
+            raise InputError("the jerk constraint needs jerk samples or the trajectory")
+        return np.asarray(self.traj(self.t, 3), dtype=np.float64)
+
+    @cached_property
+    def exact_peaks(self) -> Peaks | None:
+        """The trajectory's exact :meth:`~PiecewisePolynomial.peaks`, once (None: no
+        trajectory was given, only samples)."""
+        return None if self.traj is None else self.traj.peaks()
+
+    def time_at(self, k: int) -> float:
+        return float(self.t[k]) if 0 <= k < self.t.size else float("nan")
+
+    def non_finite(self, what: str, vals: Array, per_sample: bool = False) -> list[Violation]:
+        """The first NaN/inf of ``vals`` as a ``"non-finite"`` violation (empty list if there
+        is none): vals (K, n) per sample and joint, (K,) per sample (``per_sample``) or (n,)
+        per joint; ``where`` names the quantity, the sample and joint, and how many more."""
+        bad = ~np.isfinite(vals)
+        if not bad.any():
+            return []
+        idx = np.unravel_index(int(np.argmax(bad)), vals.shape)
+        v = float(vals[idx])
+        if vals.ndim == 2:
+            k, j = int(idx[0]), int(idx[1])
+            where, tk = f"{what} (sample {k}, joint {j + 1})", self.time_at(k)
+        elif per_sample:
+            k = int(idx[0])
+            where, tk = f"{what} (sample {k})", (float("nan") if what == "t" else self.time_at(k))
+        else:
+            where, tk = f"{what} (joint {int(idx[0]) + 1})", float("nan")
+        count = int(bad.sum())
+        if count > 1:
+            where += f" and {count - 1} more"
+        return [Violation(ConstraintName.NON_FINITE, tk, where, v, float("nan"))]
+
+    def worst(
+        self, name: ConstraintName, unit: str, vals: Array, limit: Array
+    ) -> tuple[Array, list[Violation]]:
+        """Peak ``|vals| / limit`` per joint (n,) over samples (K, n), and the violation at
+        the worst sample if it exceeds 1 + tol (or the non-finite one; the peak is then NaN
+        where unknown)."""
+        ratio = np.abs(vals) / limit
+        bad = self.non_finite(f"{name} ratio", ratio)
+        if bad:
+            return np.max(ratio, axis=0), bad  # NaN where unknown: reported as such
+        peak = ratio.max(axis=0)
+        if peak.max() > 1.0 + self.tol:
+            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            v = Violation(
+                name, float(self.t[k]), f"joint {j + 1}", float(abs(vals[k, j])),
+                float(limit[j]), unit,
+            )  # fmt: skip
+            return peak, [v]
+        return peak, []
+
+
+class Constraint(ABC):
+    """One constraint of a transfer (see the module).
+
+    Class attributes: ``name``; ``unit`` of its values (in :class:`Violation`);
+    ``prefilter``: exact and cheap, so that, with ``cheap_first``, a candidate that
+    violates it spares the ``costly`` constraints (which then report a violation of 1
+    for it); ``costly``: tested only on the candidates that pass every prefilter.
+    """
+
+    name: ClassVar[ConstraintName]
+    unit: ClassVar[str]
+    prefilter: ClassVar[bool] = False
+    costly: ClassVar[bool] = False
+    #: the derivative order whose exact peak the search uses, if any (see SearchBatch.peak)
+    peak_order: ClassVar[int | None] = None
+
+    @abstractmethod
+    def search(self, batch: SearchBatch) -> Array:
+        """Normalized violation (pop,) of each candidate: > 0 violated, <= 0 satisfied."""
+
+    @abstractmethod
+    def verify(self, s: Sampled) -> Check:
+        """The exact check of one trajectory on its dense samples."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class Reach(Constraint):
+    """Every via-point has an IK solution within the position bounds (search only).
+
+    Search: the number of unreachable via-points (the decoding puts them on the straight
+    joint-space line, so the candidate still has a trajectory). Verification: a sampled
+    trajectory is a joint-space motion, reached by construction; nothing to check (the
+    search's verdict on the plan's own candidate stands, see ``plan``).
+    """
+
+    name = ConstraintName.REACH
+    unit = "via-points"
+    prefilter = True
+
+    def search(self, batch: SearchBatch) -> Array:
+        out: Array = (~batch.decoded.reach_ok).sum(axis=1).astype(float)
+        return out
+
+    def verify(self, s: Sampled) -> Check:
+        return Check(self.name, (), np.zeros(0))
+
+
+class PositionBounds(Constraint):
+    """Joint positions within [lower, upper] (rad or m); infinite bounds mean unbounded.
+
+    Search: on the samples of each candidate's grid, the largest excess over a bound
+    divided by the bound's span (negative inside). Verification: every sample within the
+    bounds to ``tol``; the measure is each joint's largest excess, rad.
+    """
+
+    name = ConstraintName.POSITION
+    unit = "rad"
+
+    def search(self, batch: SearchBatch) -> Array:
+        from cloudtraj.planning._kernels import bound_excess
+
+        s, lim = batch.samples, batch.robot.limits
+        out = np.empty(batch.pop)
+        bound_excess(s.q, lim.lower, lim.upper, s.offsets, out)
+        return out
+
+    def verify(self, s: Sampled) -> Check:
+        lim = s.robot.limits
+        q = s.q
+        above = q - lim.upper
+        below = lim.lower - q
+        exc = np.maximum(above, below)
+        # infinite bounds are legitimate (not limited); a NaN bound leaves the margin NaN
+        viols = s.non_finite("position limit", np.where(np.isnan(exc), np.nan, 0.0))
+        if not viols and exc.max() > s.tol:
+            k, j = np.unravel_index(int(np.argmax(exc)), exc.shape)
+            bound = lim.upper[j] if above[k, j] > below[k, j] else lim.lower[j]
+            viols.append(
+                Violation(
+                    self.name,
+                    float(s.t[k]),
+                    f"joint {j + 1}",
+                    float(q[k, j]),
+                    float(bound),
+                    self.unit,
+                )  # fmt: skip
+            )
+        return Check(self.name, tuple(viols), exc.max(axis=0))
+
+
+class _DerivativeLimit(Constraint):
+    """``|q_j^(order)| <= limit_j``: exact in the search (peak / limit - 1, from the
+    polynomial's exact peaks); verified on the dense samples and, when the trajectory is
+    given, on its exact peaks too. The measure is the peak ratio per joint (n,)."""
+
+    peak_order: ClassVar[int]  # the derivative: 1 velocity, 2 acceleration, 3 jerk
+    prefilter = True
+
+    @abstractmethod
+    def limit(self, robot: Robot) -> Array:
+        """The limit per joint (n,), in ``unit``."""
+
+    def search(self, batch: SearchBatch) -> Array:
+        ratio: Array = np.max(batch.peak(self.peak_order) / self.limit(batch.robot), axis=-1)
+        return ratio - 1.0
+
+    def _samples(self, s: Sampled) -> Array:
+        # (qddd only when asked for: it may have to be computed from the trajectory)
+        return s.qd if self.peak_order == 1 else s.qdd if self.peak_order == 2 else s.qddd
+
+    def verify(self, s: Sampled) -> Check:
+        L = self.limit(s.robot)
+        ratio, viols = s.worst(self.name, self.unit, self._samples(s), L)
+        pk = s.exact_peaks
+        if pk is not None:
+            field = ("qd", "qdd", "qddd")[self.peak_order - 1]
+            peak = np.asarray(getattr(pk, field), dtype=np.float64)
+            r = peak / L
+            bad = s.non_finite(f"exact {self.name} peak ratio", r)
+            if bad:
+                viols += bad
+            elif r.max() > 1 + s.tol and not any(v.constraint == self.name for v in viols):
+                jj = int(np.argmax(r))
+                viols.append(
+                    Violation(
+                        self.name,
+                        float("nan"),
+                        f"joint {jj + 1}",
+                        float(r[jj] * L[jj]),
+                        float(L[jj]),
+                        self.unit,
+                    )  # fmt: skip
+                )
+            ratio = np.maximum(ratio, r)  # propagates NaN: an unknown peak stays unknown
+        return Check(self.name, tuple(viols), ratio)
+
+
+class Velocity(_DerivativeLimit):
+    """Joint velocity limits (eq. 6.3), rad/s."""
+
+    name = ConstraintName.VELOCITY
+    unit = "rad/s"
+    peak_order = 1
+
+    def limit(self, robot: Robot) -> Array:
+        return robot.limits.velocity
+
+
+class Acceleration(_DerivativeLimit):
+    """Joint acceleration limits (eq. 6.4), rad/s²."""
+
+    name = ConstraintName.ACCELERATION
+    unit = "rad/s^2"
+    peak_order = 2
+
+    def limit(self, robot: Robot) -> Array:
+        return robot.limits.acceleration
+
+
+class Jerk(_DerivativeLimit):
+    """Joint jerk limits, rad/s³ (optional: the robot models carry none, so it is imposed
+    only when given a limit, ``PlanOptions.jerk_limit`` or ``PlanProblem(jerk_limit=)``).
+
+    Parameters
+    ----------
+    limit : float or (n,) float, rad/s³, > 0 (inf: not limited)
+    """
+
+    name = ConstraintName.JERK
+    unit = "rad/s^3"
+    peak_order = 3
+
+    def __init__(self, limit: ArrayLike) -> None:
+        lim = np.asarray(limit, dtype=np.float64)
+        if lim.ndim > 1 or not np.all(lim > 0):  # False for NaN too
+            raise InputError(
+                "must be a number or one number per joint, > 0 (rad/s^3)",
+                field="jerk_limit",
+                value=limit,
+            )
+        self._limit = lim
+
+    def limit(self, robot: Robot) -> Array:
+        n = robot.n_joints
+        if self._limit.ndim == 1 and self._limit.shape != (n,):
+            raise InputError(
+                f"must be one number or {n} (one per joint)", field="jerk_limit",
+                value=self._limit.tolist(),
+            )  # fmt: skip
+        return np.broadcast_to(self._limit, (n,))
+
+    def __repr__(self) -> str:
+        return f"Jerk({self._limit.tolist()})"
+
+
+class Torque(Constraint):
+    """Joint torque limits (eq. 6.5), N m, through inverse dynamics with the tool and
+    payload (eq. 6.1).
+
+    Search: on each candidate's grid samples, peak |tau| / limit - 1. Verification: on
+    the dense samples; the measure is the peak ratio per joint (n,).
+    """
+
+    name = ConstraintName.TORQUE
+    unit = "N m"
+
+    def search(self, batch: SearchBatch) -> Array:
+        from cloudtraj.planning._kernels import peak_ratios
+
+        out = np.empty(batch.pop)
+        peak_ratios(batch.torque, batch.robot.limits.torque, batch.samples.offsets, out)
+        return out - 1.0
+
+    def verify(self, s: Sampled) -> Check:
+        L = s.robot.limits.torque
+        tau = s.robot.inverse_dynamics(s.q, s.qd, s.qdd)
+        viols = s.non_finite("torque", tau)
+        if viols:
+            ratio = np.max(np.abs(tau) / L, axis=0)  # NaN on the joints concerned
+        else:
+            ratio, viols = s.worst(self.name, self.unit, tau, L)
+        return Check(self.name, tuple(viols), ratio)
+
+
+class Collision(Constraint):
+    """Clear of the machines and of the robot itself by the cell's margin (eq. 6.6 and the
+    precise phase), m.
+
+    Search (costly): :class:`~cloudtraj.planning.swept.SweptCollision` on the path; a
+    candidate spared by the prefilters gets 1, and with ``imposed=False`` every candidate
+    gets -1 (the chapter's "original trajectory", planned blind to the machines).
+    Verification: exact clearances at every dense sample, whatever ``imposed``; the
+    measure is the least clearance (), m.
+
+    Parameters
+    ----------
+    swept : SweptCollision, the search's test (None only with ``imposed=False``)
+    imposed : bool — impose it in the search at all
+    """
+
+    name = ConstraintName.COLLISION
+    unit = "m clearance"
+    costly = True
+
+    def __init__(self, swept: SweptCollision | None, imposed: bool = True) -> None:
+        if imposed and swept is None:
+            raise InputError("an imposed collision constraint needs its swept test")
+        self.swept = swept
+        self.imposed = imposed
+
+    def search(self, batch: SearchBatch) -> Array:
+        if not self.imposed or self.swept is None:
+            return np.full(batch.pop, -1.0)
+        g = np.ones(batch.pop)
+        todo = batch.open
+        if todo.any():
+            d = batch.decoded
+            sub = d.traj if todo.all() else d.traj[todo]
+            # (point distances only: the boxes of eq. 6.6 alone decide by another rule)
+            near = None
+            if batch.near is not None and self.swept.precise:
+                near = self.swept.near_samples(batch.near, batch.problem.decode)
+            batch.clearance[todo], g[todo] = self.swept.evaluate(d.q_via[todo], sub, near)
+        return g
+
+    def verify(self, s: Sampled) -> Check:
+        rep = s.cell.check(s.q, precise=True)
+        clear = np.asarray(rep.clearance_m, dtype=np.float64)
+        viols = s.non_finite("clearance", clear.reshape(-1), per_sample=True)
+        if rep.collision.any():
+            kc = int(np.argmax(rep.collision))
+            a, b = rep.pairs[kc] or ("?", "?")
+            viols.append(
+                Violation(
+                    self.name,
+                    float(s.t[kc]),
+                    f"{a} vs {b}",
+                    float(rep.clearance_m[kc]),
+                    float(s.cell.margin),
+                    self.unit,
+                )  # fmt: skip
+            )
+        least = np.float64(np.nan) if not np.all(np.isfinite(clear)) else clear.min()
+        return Check(self.name, tuple(viols), np.asarray(least, dtype=np.float64))
+
+    def __repr__(self) -> str:
+        return f"Collision(imposed={self.imposed})"
+
+
+def search_constraints(
+    collision: Collision, jerk_limit: ArrayLike | None = None
+) -> list[Constraint]:
+    """The search's constraints in the order of ``G``'s columns (see the module): reach,
+    position, velocity, acceleration, jerk (only with a ``jerk_limit``), torque, collision."""
+    jerk: list[Constraint] = [] if jerk_limit is None else [Jerk(jerk_limit)]
+    return [Reach(), PositionBounds(), Velocity(), Acceleration(), *jerk, Torque(), collision]
+
+
+def verification_constraints(jerk_limit: ArrayLike | None = None) -> list[Constraint]:
+    """The constraints :func:`~cloudtraj.planning.verify.verify` checks by default:
+    position, velocity, acceleration, (jerk with a limit), torque and collision."""
+    jerk: list[Constraint] = [] if jerk_limit is None else [Jerk(jerk_limit)]
+    return [
+        PositionBounds(), Velocity(), Acceleration(), *jerk, Torque(),
+        Collision(None, imposed=False),
+    ]  # fmt: skip
