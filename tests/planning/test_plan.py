@@ -176,15 +176,15 @@ def test_ctrl_c_returns_the_best_so_far(cell):
     assert res.generations == 3 and res.trajectory is not None
 
 
-def _m1_m2_problem(cell, profile, n_via, w_bounds, start="M1", goal="M2"):
+def _m1_m2_problem(cell, profile, n_via, w_bounds, start="M1", goal="M2", **kw):
     """The M1 -> M2 problem (or start -> goal) with a fixed via-point box, for tests of the
-    evaluator."""
+    evaluator (``kw``: more PlanProblem arguments)."""
     from cloudtraj.planning.problem import PlanProblem
 
     box = np.array([[-1.5, -2.8, 1.2], [1.8, -0.8, 2.8]])
     return PlanProblem(
         cell, cell.station_q(start), cell.station_q(goal), profile=profile, n_via=n_via,
-        alpha=0.5, dt=0.025, lead="wrist", via_box=box, w_bounds=w_bounds,
+        alpha=0.5, dt=0.025, lead="wrist", via_box=box, w_bounds=w_bounds, **kw,
     )  # fmt: skip
 
 
@@ -240,7 +240,7 @@ def test_near_clearances_are_lower_bounds(cell):
 
     P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
     x = P.seeds()[9]
-    ref = P._near_samples(x)
+    ref = P.swept.near_samples(x, P.decode)
     model = cell.collision_model
     n = cell.robot.n_joints
     clouds = cell.link_clouds
@@ -265,15 +265,16 @@ def test_near_clearances_are_lower_bounds(cell):
         assert ref.low[k] <= swept + 1e-12, (k, ref.low[k], swept)
         if ref.low[k] > -np.inf:  # and close to them where they are exact
             assert swept >= model.margin
-            assert ref.low[k] >= min(swept, model.margin + P.NEAR_MARGIN) - 1e-9
+            assert ref.low[k] >= min(swept, model.margin + P.swept.NEAR_MARGIN) - 1e-9
 
 
 def test_near_candidate_proofs_change_no_bit(cell, monkeypatch):
     """evaluate(X, near=x) gives the same values, to the bit, as evaluate(X), for polls
     around x (same and other timings, clear and colliding ones, x itself in contact or
     not), while it checks far fewer configurations with the kernel."""
-    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
-    P.cheap_first = False  # every candidate gets the collision test
+    # every candidate gets the collision test
+    P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0), cheap_first=False)
+    col = P.column("collision")
     model = cell.collision_model
     checked = []
     real_query = type(model).query
@@ -286,8 +287,8 @@ def test_near_candidate_proofs_change_no_bit(cell, monkeypatch):
     rng = np.random.default_rng(3)
     seeds = P.seeds()
     r0 = P.evaluate(seeds)
-    clear = seeds[r0["G"][:, 5] <= 0]
-    hit = seeds[r0["G"][:, 5] > 0]
+    clear = seeds[r0["G"][:, col] <= 0]
+    hit = seeds[r0["G"][:, col] > 0]
     assert len(clear) and len(hit)
     span = P.xu - P.xl
     verdicts = []
@@ -302,7 +303,7 @@ def test_near_candidate_proofs_change_no_bit(cell, monkeypatch):
         n_fast = sum(checked[1:])  # the first check is near's own
         for key in plain:
             np.testing.assert_array_equal(fast[key], plain[key], err_msg=key)
-        verdicts.append(plain["G"][:, 5] > 0)
+        verdicts.append(plain["G"][:, col] > 0)
         if x is clear[0]:
             assert n_fast < 0.5 * n_plain, (n_fast, n_plain)
     verdicts = np.concatenate(verdicts)
@@ -330,45 +331,34 @@ def test_search_clearance_is_a_lower_bound_of_the_exact_one(cell):
             assert r["clearance"][i] <= exact + 1e-12
             checked += 1
         else:  # a contact: the search stops at the first one, but it does find it
-            assert r["clearance"][i] < cell.margin and r["G"][i, 5] > 0
+            assert r["clearance"][i] < cell.margin and r["G"][i, P.column("collision")] > 0
     assert checked >= 5
 
 
-def test_grid_samples_match_the_profile(cell):
-    from cloudtraj.planning._kernels import grid_samples
-
+def test_search_samples_and_position_column_match_the_profile(cell):
+    """The search's grid samples (each candidate on its own grid of step <= dt) against
+    the profile's numpy sampling, and the position column of G against the excess over
+    the bounds on those samples, brute force."""
     P = _m1_m2_problem(cell, "bspline", 4, (0.1, 2.0))
-    traj = P.decode(P.seeds()).traj
-    K = np.ceil(traj.duration / 0.025).astype(np.int64) + 1
-    offs = np.concatenate([[0], np.cumsum(K)]).astype(np.int64)
-    q, qd, qdd = (np.empty((offs[-1], 6)) for _ in range(3))
-    over = np.empty(len(K))
+    X = P.seeds()
+    traj = P.decode(X).traj
+    g = traj.sample_grids(P.dt)
+    K, offs = g.counts, g.offsets
+    np.testing.assert_array_equal(K, np.ceil(traj.duration / P.dt).astype(np.int64) + 1)
     lim = cell.robot.limits
-    grid_samples(traj.coeffs, traj.breaks, K, offs, lim.lower, lim.upper, q, qd, qdd, over)
+    over = P.evaluate(X)["G"][:, P.column("position")]
     for c in range(len(K)):
         s = traj[c].sample(np.linspace(0.0, float(traj.duration[c]), K[c]))
         rows = slice(offs[c], offs[c + 1])
-        for ours, ref in ((q, s.q), (qd, s.qd), (qdd, s.qdd)):
+        for ours, ref in ((g.q, s.q), (g.qd, s.qd), (g.qdd, s.qdd)):
             np.testing.assert_allclose(ours[rows], ref, rtol=0, atol=1e-9)
         excess = np.maximum(s.q - lim.upper, lim.lower - s.q) / (lim.upper - lim.lower)
         assert over[c] == pytest.approx(excess.max(), abs=1e-12)
 
 
-def test_peak_ratios_against_numpy():
-    from cloudtraj.planning._kernels import peak_ratios
-
-    rng = np.random.default_rng(3)
-    K = np.array([1, 4, 9])
-    offs = np.concatenate([[0], np.cumsum(K)]).astype(np.int64)
-    x = rng.normal(0, 100, (offs[-1], 6))
-    lim = rng.uniform(50, 200, 6)
-    out = np.empty(len(K))
-    peak_ratios(x, lim, offs, out)
-    want = [np.max(np.abs(x[a:b]) / lim) for a, b in zip(offs[:-1], offs[1:], strict=True)]
-    np.testing.assert_array_equal(out, want)
-
-
 def test_anchor_sweeps_against_a_loop():
+    """The anchors' sweeps against a plain loop (a deliberate test of a private kernel:
+    the swept test's bookkeeping has no public face)."""
     from cloudtraj.planning._kernels import anchor_sweeps
 
     rng = np.random.default_rng(2)
@@ -436,8 +426,7 @@ def test_search_collision_verdict_against_brute_force(cell):
     * a candidate called clear is clear on a path sampled 8 times more finely;
     * a candidate with a sample closer than the margin is called in contact.
     """
-    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
-    P.path_step = 0.05
+    P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0), path_step=0.05)
     model = cell.collision_model
     margin = cell.margin
     X = P.seeds()
@@ -448,13 +437,13 @@ def test_search_collision_verdict_against_brute_force(cell):
     for i in tested[:8]:
         traj = d.traj[i]
         T = float(traj.duration)
-        K = int(P.path_counts(d.q_via[i : i + 1])[0])
+        K = int(P.swept.path_counts(d.q_via[i : i + 1])[0])
         poses = cell.body_poses(traj.sample(np.linspace(0.0, 1.0, K) * T).q)
         steps = model.pair_steps(poses)
         zero = np.zeros((1, steps.shape[1]))
         sw = 0.5 * np.maximum(np.vstack([zero, steps]), np.vstack([steps, zero]))
         dist = _brute_clearances(cell, poses)
-        called_clear = r["G"][i, 5] <= 0
+        called_clear = r["G"][i, P.column("collision")] <= 0
         if np.all(dist >= margin + sw):
             assert called_clear, i
             verdicts["rule"] += 1
@@ -474,17 +463,18 @@ def test_collision_verdict_belongs_to_the_path(cell, profile):
     get the same collision verdict and clearance: samples sit at fractions of the motion."""
     # M3 -> M4: the clear straight line since clearances count the sampling (M2 -> M3 was)
     fr, to = ("M3", "M4") if profile == "quintic" else ("M1", "M2")
-    P = _m1_m2_problem(cell, profile, 4, (0.05, 40.0), start=fr, goal=to)
-    P.cheap_first = False  # the limits depend on the speed; the collision must not
+    # (cheap_first off: the limits depend on the speed; the collision must not)
+    P = _m1_m2_problem(cell, profile, 4, (0.05, 40.0), start=fr, goal=to, cheap_first=False)
+    col = P.column("collision")
     X = P.seeds()
     n_w = P.p + 1
     r = P.evaluate(X)
-    verdicts = r["G"][:, 5] <= 0
+    verdicts = r["G"][:, col] <= 0
     for scale in (2.0, 0.5):
         Y = X.copy()
         Y[:, -n_w:] *= scale
         ry = P.evaluate(Y)
-        np.testing.assert_array_equal(ry["G"][:, 5] <= 0, verdicts)
+        np.testing.assert_array_equal(ry["G"][:, col] <= 0, verdicts)
         np.testing.assert_allclose(ry["clearance"], r["clearance"], rtol=0, atol=1e-9)
     assert verdicts.any() and (profile == "quintic" or not verdicts.all())
 
@@ -496,13 +486,17 @@ def test_fast_clear_line_is_called_clear(cell):
     refinement the line is not proven clear; with it, the motion around those samples is
     subdivided and the line is called clear, in 1 s as in 10 s (the old time-step rule
     charged the fast line for its speed). Brute force on a dense sampling confirms it."""
-    P = _m1_m2_problem(cell, "quintic", 0, (0.05, 40.0), start="M3", goal="M4")
-    P.cheap_first = False  # 1 s is beyond the velocity limits: test the collision alone
+    # (cheap_first off: 1 s is beyond the velocity limits: test the collision alone)
+    P0, P = (
+        _m1_m2_problem(
+            cell, "quintic", 0, (0.05, 40.0), start="M3", goal="M4", cheap_first=False,
+            refine_levels=levels,
+        )
+        for levels in (0, 1)
+    )  # fmt: skip
     X = np.array([[1.0], [10.0]])
-    P.refine_levels = 0
-    assert np.all(P.evaluate(X)["G"][:, 5] > 0)
-    P.refine_levels = 1
-    assert np.all(P.evaluate(X)["G"][:, 5] <= 0)
+    assert np.all(P0.evaluate(X)["G"][:, P0.column("collision")] > 0)
+    assert np.all(P.evaluate(X)["G"][:, P.column("collision")] <= 0)
     traj = P.decode(X[:1]).traj[0]
     poses = cell.body_poses(traj.sample(np.linspace(0.0, 1.0, 400)).q)
     assert _brute_clearances(cell, poses).min() > cell.margin
@@ -510,18 +504,26 @@ def test_fast_clear_line_is_called_clear(cell):
 
 @pytest.mark.parametrize("profile", ["quintic", "quintic-via", "sextic-via", "bspline"])
 def test_compiled_peaks_equal_the_profile_peaks(cell, profile):
-    """The search's compiled velocity/acceleration peaks against PiecewisePolynomial.peaks
-    (closed forms and companion matrices), on random candidates of every profile."""
-    from cloudtraj.planning._kernels import velocity_acceleration_peaks
-
+    """The search's compiled derivative peaks (PiecewisePolynomial.derivative_peaks)
+    against PiecewisePolynomial.peaks (closed forms and companion matrices), on random
+    candidates of every profile, and the velocity and acceleration columns of G from
+    them."""
     P = _m1_m2_problem(cell, profile, 4, (0.05, 2.0))
     X = np.random.default_rng(9).uniform(P.xl, P.xu, (60, P.n_var))
     traj = P.decode(X).traj
     ref = traj.peaks()
-    v, a = np.empty((60, 6)), np.empty((60, 6))
-    velocity_acceleration_peaks(traj.coeffs, traj.breaks, v, a)
+    v, a, j = traj.derivative_peaks((1, 2, 3))
     np.testing.assert_allclose(v, ref.qd, rtol=1e-12, atol=0)
     np.testing.assert_allclose(a, ref.qdd, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(j, ref.qddd, rtol=1e-12, atol=1e-12 * ref.qddd.max())
+    G = P.evaluate(X)["G"]
+    lim = cell.robot.limits
+    for name, peak, L in (
+        ("velocity", ref.qd, lim.velocity),
+        ("acceleration", ref.qdd, lim.acceleration),
+    ):
+        want = np.max(peak / L, axis=-1) - 1.0
+        np.testing.assert_allclose(G[:, P.column(name)], want, rtol=1e-12, atol=1e-12)
 
 
 def test_processes_give_the_same_plan(cell, monkeypatch):
@@ -533,7 +535,7 @@ def test_processes_give_the_same_plan(cell, monkeypatch):
     original = parallel.SharedEvaluation.evaluate
 
     def spy(self, problem, X, near=None):
-        shared.append(bool(self._children) and len(X) >= 2 * self.MIN_CHUNK)
+        shared.append(bool(self.pids) and len(X) >= 2 * self.MIN_CHUNK)
         return original(self, problem, X, near)
 
     monkeypatch.setattr(parallel.SharedEvaluation, "evaluate", spy)
@@ -559,12 +561,12 @@ def test_shared_evaluation_deals_out_the_same_bits(cell, processes):
     P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
     X = np.random.default_rng(8).uniform(P.xl, P.xu, (37, P.n_var))
     near = X[5]
-    alone = P._evaluate(X, near)
+    alone = P.evaluate_here(X, near)
     with SharedEvaluation([P], processes) as shared:
-        assert len(shared._children) == processes - 1
+        assert len(shared.pids) == processes - 1
         together = [P.evaluate(X, near=near)]
-        shared._share[:] = [0.6, 0.3, 0.1][:processes]  # other shares: the same bits
-        assert np.bincount(shared._deal(37, processes))[1] < 37 // processes
+        shared.shares[:] = [0.6, 0.3, 0.1][:processes]  # other shares: the same bits
+        assert np.bincount(shared.deal(37, processes))[1] < 37 // processes
         together.append(P.evaluate(X, near=near))
     for r in together:
         assert set(r) == set(alone)
@@ -579,21 +581,21 @@ def test_shared_evaluation_learns_the_shares_and_deals_evenly():
     from cloudtraj.planning.parallel import SharedEvaluation
 
     shared = SharedEvaluation([], 2)
-    owner = shared._deal(40, 2)
+    owner = shared.deal(40, 2)
     assert owner.tolist() == [0, 1] * 20
     for _ in range(40):  # the child takes 1.5 times as long per candidate
         count = np.bincount(owner, minlength=2)
-        shared._learn(owner, count * np.array([1.0, 1.5]))
-        owner = shared._deal(40, 2)
+        shared.learn(owner, count * np.array([1.0, 1.5]))
+        owner = shared.deal(40, 2)
     # equal finishing times: 24 x 1 = 16 x 1.5
     assert np.bincount(owner).tolist() == [24, 16]
     gaps = np.diff(np.flatnonzero(owner == 1))
     assert gaps.min() >= 2 and gaps.max() <= 3  # spread out, not in a run
     for _ in range(40):  # much slower: the share stops at half an equal one
-        shared._learn(owner, np.bincount(owner, minlength=2) * np.array([1.0, 10.0]))
-        owner = shared._deal(40, 2)
-    assert shared._share[1] == pytest.approx(0.25, abs=1e-3)
-    assert np.bincount(shared._deal(40, 2)).tolist() == [30, 10]
+        shared.learn(owner, np.bincount(owner, minlength=2) * np.array([1.0, 10.0]))
+        owner = shared.deal(40, 2)
+    assert shared.shares[1] == pytest.approx(0.25, abs=1e-3)
+    assert np.bincount(shared.deal(40, 2)).tolist() == [30, 10]
 
 
 def test_shared_evaluation_survives_a_killed_child(cell):
@@ -606,13 +608,13 @@ def test_shared_evaluation_survives_a_killed_child(cell):
 
     P = _m1_m2_problem(cell, "sextic-via", 1, (0.5, 3.0))
     X = np.random.default_rng(3).uniform(P.xl, P.xu, (32, P.n_var))
-    alone = P._evaluate(X)
+    alone = P.evaluate_here(X)
     with SharedEvaluation([P], 2) as shared:
         first = P.evaluate(X)
-        (pid,) = [proc.pid for proc, _ in shared._children]
+        (pid,) = shared.pids
         os.kill(pid, signal.SIGKILL)  # the pool notices when it next waits for it
         after = P.evaluate(X)
-        assert not shared._children  # given up; the rest runs here
+        assert not shared.pids  # given up; the rest runs here
     for r in (first, after):
         for key in ("F", "G"):
             np.testing.assert_array_equal(r[key], alone[key])

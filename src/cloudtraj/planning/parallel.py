@@ -84,7 +84,7 @@ def _child_loop(conn: Any) -> None:  # pragma: no cover - runs in the children
 class SharedEvaluation:
     """While entered, ``problem.evaluate`` of each given problem splits populations of at
     least ``2 * MIN_CHUNK`` candidates over this process and ``processes - 1`` forked ones,
-    in shares that learn to finish together (:meth:`_learn`): each problem's evaluation is
+    in shares that learn to finish together (:meth:`learn`): each problem's evaluation is
     :meth:`~cloudtraj.planning.problem.PlanProblem.delegated` to it.
 
     Each child has a pipe of its own (no lock is shared, so a child that dies, killed or
@@ -104,8 +104,9 @@ class SharedEvaluation:
         self.processes = max(1, int(processes))
         self._children: list[tuple[Any, Any]] = []  # (process, its pipe's end here)
         self._delegation = ExitStack()
-        # each process's share of a population (running average; see _deal and _learn)
-        self._share = np.full(self.processes, 1.0 / self.processes)
+        #: (processes,) float: each process's share of a population (this one first), a
+        #: running average (see deal and learn); may be set, it is normalised where used
+        self.shares = np.full(self.processes, 1.0 / self.processes)
 
     def __enter__(self) -> SharedEvaluation:
         if self.processes > 1:
@@ -142,6 +143,12 @@ class SharedEvaluation:
                 proc.join()
         self._children = []
 
+    @property
+    def pids(self) -> list[int]:
+        """The process ids of the forked children alive in the pool (none once it has
+        given up on a dead one)."""
+        return [int(proc.pid) for proc, _ in self._children]
+
     def evaluate(
         self, problem: PlanProblem, X: np.ndarray, near: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
@@ -149,7 +156,7 @@ class SharedEvaluation:
         n = min(len(self._children) + 1, len(X) // self.MIN_CHUNK)
         if n <= 1:
             return problem.evaluate_here(X, near)
-        owner = self._deal(len(X), n)
+        owner = self.deal(len(X), n)
         busy = self._children[: n - 1]
         try:
             for i, (_, conn) in enumerate(busy, start=1):
@@ -167,7 +174,7 @@ class SharedEvaluation:
             # a child died: go on in this process alone
             self._close()
             return problem.evaluate_here(X, near)
-        self._learn(owner, np.array(seconds))
+        self.learn(owner, np.array(seconds))
         out = {}
         for k, first in parts[0].items():
             out[k] = np.empty((len(X),) + first.shape[1:], dtype=first.dtype)
@@ -175,12 +182,12 @@ class SharedEvaluation:
                 out[k][owner == i] = part[k]
         return out
 
-    def _deal(self, m: int, n: int) -> np.ndarray:
+    def deal(self, m: int, n: int) -> np.ndarray:
         """Which of n processes (0: this one) evaluates each of m candidates: shares as
-        learnt from the calls before (:meth:`_learn`), dealt out evenly along the
+        learnt from the calls before (:meth:`learn`), dealt out evenly along the
         population, not in runs (a population is often ordered: a pattern search's polls
         end with its longer pattern moves)."""
-        share = m * self._share[:n] / self._share[:n].sum()
+        share = m * self.shares[:n] / self.shares[:n].sum()
         count = np.maximum(np.floor(share).astype(np.int64), 1)
         while count.sum() > m:  # (only with more processes than candidates to spare)
             count[np.argmax(count)] -= 1
@@ -190,7 +197,7 @@ class SharedEvaluation:
         when = np.concatenate([(np.arange(c) + 0.5) / c for c in count])
         return np.repeat(np.arange(n), count)[np.argsort(when, kind="stable")]
 
-    def _learn(self, owner: np.ndarray, seconds: np.ndarray) -> None:
+    def learn(self, owner: np.ndarray, seconds: np.ndarray) -> None:
         """Move the shares towards equal finishing times: each process's count changes by
         its lag behind the mean time over the mean time per candidate (a running average
         of that, each share kept within [1/2, 2] of an equal one). On a shared machine
@@ -203,8 +210,8 @@ class SharedEvaluation:
             return
         per = seconds.sum() / m
         want = (count + (seconds.mean() - seconds) / per) / m
-        share = 0.7 * self._share[:n] / self._share[:n].sum() + 0.3 * want
+        share = 0.7 * self.shares[:n] / self.shares[:n].sum() + 0.3 * want
         for _ in range(8):  # into the bounds, summing to 1
             share = np.clip(share, 0.5 / n, 2.0 / n)
             share /= share.sum()
-        self._share[:n] = share
+        self.shares[:n] = share
