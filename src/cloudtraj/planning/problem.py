@@ -149,7 +149,11 @@ class PlanProblem:
 
     Attributes
     ----------
-    constraints : list of Constraint — G's columns, in order
+    constraints : list of Constraint — G's columns, in order (:attr:`constraint_names`,
+        :meth:`column`)
+    swept : SweptCollision — the collision constraint's search test (its path samples,
+        :meth:`~SweptCollision.path_counts`, and the clearances it keeps for a ``near``
+        candidate, :meth:`~SweptCollision.near_samples`)
     """
 
     def __init__(
@@ -329,7 +333,13 @@ class PlanProblem:
         return self.alpha * self.n * time + (1.0 - self.alpha) * jerk
 
     def evaluate(self, X: Array, near: Array | None = None) -> dict[str, Array]:
-        """F (pop,), G (pop, 6), and the terms, for a population X (pop, n_var).
+        """Objective and constraints of a population X (pop, n_var).
+
+        Returns a dict of (pop,) arrays ``F`` (eq. 6.2), ``time`` (s), ``jerk``
+        (rad²/s⁵), ``clearance`` (m, NaN where the collision test did not run) and ``G``
+        (pop, n_constr), one column per constraint of :attr:`constraints` (see
+        :meth:`evaluate_here`). Counts the candidates in ``evaluations``, and hands the
+        population to the delegate while :meth:`delegated`.
 
         Candidates are independent: each has its own sample grid, so a candidate's values do
         not depend on the rest of the batch (and a population may be shared by several
@@ -337,7 +347,8 @@ class PlanProblem:
 
         ``near`` (n_var,), optional: a candidate close to those of X (the incumbent of a
         local search). Its clearances prove most samples of the candidates clear without a
-        check (see :meth:`_collision`); the values are the same, to the bit, as without it.
+        check (see :meth:`SweptCollision.assess`); the values are the same, to the bit, as
+        without it.
         """
         X = np.atleast_2d(np.asarray(X, dtype=float))
         if near is not None:
