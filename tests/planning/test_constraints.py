@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cloudtraj import InputError, PlanOptions, Workcell
+from cloudtraj import CloudtrajError, InputError, PlanOptions, Workcell
 from cloudtraj.planning.constraints import (
     Acceleration,
     Check,
@@ -322,7 +322,7 @@ def test_evaluation_can_be_delegated(cell):
 
     with P.delegated(Recorder()):
         r = P.evaluate(X)
-        with pytest.raises(RuntimeError, match="delegated already"), P.delegated(Recorder()):
+        with pytest.raises(CloudtrajError, match="delegated already"), P.delegated(Recorder()):
             pass
     assert seen == [2] and P.evaluations == 2
     P.evaluate(X)

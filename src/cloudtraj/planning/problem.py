@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cloudtraj.errors import InputError
+from cloudtraj.errors import CloudtrajError, InputError
 from cloudtraj.planning.constraints import (
     Collision,
     Constraint,
@@ -397,7 +397,7 @@ class PlanProblem:
         :class:`~cloudtraj.planning.parallel.SharedEvaluation`); on leaving, it evaluates
         here again. Delegations do not nest."""
         if self._delegate is not None:
-            raise RuntimeError("this problem's evaluation is delegated already")
+            raise CloudtrajError("this problem's evaluation is delegated already")
         self._delegate = evaluator
         try:
             yield
