@@ -22,8 +22,10 @@ from typing import TYPE_CHECKING, Any, Literal, overload
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj._fields import MAX_COORD_M, MAX_INERTIA, MAX_MASS_KG
 from cloudtraj._io import field_path, packaged_file, read_yaml, validate_model
 from cloudtraj.errors import InputError, UnitsWarning
+from cloudtraj.geometry.pointcloud.cloud import MM_EXTENT_WARN_M
 from cloudtraj.robot.model import Robot
 
 if TYPE_CHECKING:
@@ -35,18 +37,15 @@ Array = NDArray[np.float64]
 #: the points of every body and machine (1e-4 m would give 10^5 times the points of the
 #: default 0.03 m and never finish); the loader refuses it (the schema keeps its own bound).
 MIN_SPACING_M = 0.002
-#: Every geometry point and station of a cell lies within this distance of the cell origin
-#: along each axis, m (a far-off part would make the collision grids absurd).
-MAX_COORD_M = 1000.0
-#: Bounds of the tool's mass (kg) and inertia entries (kg m^2): finite numbers that no
-#: real tool exceeds (an overflowing 1e308 kg would make every torque infinite).
-MAX_MASS_KG = 1e5
-MAX_INERTIA = 1e6
+# MAX_COORD_M (every geometry point and station lies within it of the cell origin along
+# each axis, m), MAX_MASS_KG and MAX_INERTIA (the tool's mass, kg, and inertia entries,
+# kg m^2) are the schema's bounds, from cloudtraj._fields.
 #: Bound of the angles of a pose, degrees (any angle is expressible within +-360).
 MAX_ANGLE_DEG = 3600.0
 #: A cloud or mesh file whose largest bounding-box side (after ``scale``) exceeds this, m,
-#: is refused as being in millimetres (the error suggests ``scale: 0.001``).
-MM_EXTENT_M = 50.0
+#: is refused as being in millimetres (the error suggests ``scale: 0.001``); the same bound
+#: as PointCloud's millimetre warning.
+MM_EXTENT_M = MM_EXTENT_WARN_M
 #: Pairs of the built-in IRB 6640's bodies never checked, with the reason: its forearm's
 #: end box fills the wrist's fork, so the flange disc comes within the margin of it
 #: whenever axis 5 tilts past about 75 degrees (31 % of the joint space, every station with

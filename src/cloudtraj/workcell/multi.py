@@ -29,14 +29,13 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cloudtraj._io import read_yaml, validate_model
+from cloudtraj._io import packaged_file, read_yaml, validate_model
 from cloudtraj.errors import InputError
 from cloudtraj.workcell.cell import (
     MIN_SPACING_M,
@@ -240,8 +239,7 @@ class MultiCell:
         that shares machine M2 with the first."""
         if name != "twin":
             raise InputError("unknown built-in multi-robot cell; expected 'twin'", value=name)
-        ref = resources.files("cloudtraj.workcell") / "data" / "twin_cell.yaml"
-        with resources.as_file(ref) as path:
+        with packaged_file("workcell", "twin_cell.yaml") as path:
             return cls.from_yaml(path)
 
     def _check_bases(self, file: str | None) -> None:
