@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from cloudtraj.errors import InputError
 from cloudtraj.planning.api import plan, problems_for
 from cloudtraj.planning.parallel import usable_processes
-from cloudtraj.planning.problem import CONSTRAINTS, PlanProblem
+from cloudtraj.planning.problem import PlanProblem
 from cloudtraj.planning.request import PlanOptions
 from cloudtraj.planning.result import PlanResult
 from cloudtraj.planning.verify import Verification, verify_profile
@@ -227,7 +227,7 @@ class JointProblem:
 
     It has the interface :func:`~cloudtraj.planning.optimize.genetic_search` uses
     (``n_var``, ``n_constr``, ``xl``, ``xu``, ``evaluate``, ``seeds``, ``objective``).
-    ``G`` holds every robot's six columns (:data:`CONSTRAINTS`, robot after robot) and last
+    ``G`` holds every robot's own columns (its ``constraint_names``, robot after robot) and last
     the robot-robot column: ``max(0, margin - least swept clearance)`` plus the fraction of
     samples in collision (so that a search sees both the depth and the extent).
     """
@@ -255,7 +255,9 @@ class JointProblem:
         self.xl = np.concatenate([*(p.xl for p in problems), db[:, 0]])
         self.xu = np.concatenate([*(p.xu for p in problems), db[:, 1]])
         self.n_var = self.xl.size
-        self.n_constr = len(CONSTRAINTS) * self.m + 1
+        #: each robot's first column in G (its own constraints, then the next robot's)
+        self.g_cuts = np.cumsum([0] + [p.n_constr for p in problems])
+        self.n_constr = int(self.g_cuts[-1]) + 1
         self.evaluations = 0
         self.extra_seeds = np.zeros((0, self.n_var))
         # the cross model's columns of the task robots (in the order of the cell's arms)
@@ -298,7 +300,7 @@ class JointProblem:
         trajs = []
         for i, (p, x) in enumerate(zip(self.problems, parts, strict=True)):
             r = p.evaluate(x)
-            G[:, 6 * i : 6 * i + 6] = r["G"]
+            G[:, self.g_cuts[i] : self.g_cuts[i + 1]] = r["G"]
             jerk += r["jerk"]
             trajs.append(p.decode(x).traj)
         c = self.cross(trajs, delays, self.cross_dt)
