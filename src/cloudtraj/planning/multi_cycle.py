@@ -369,7 +369,7 @@ def plan_cell_cycle(
     while True:
         starts, why = _schedule(cell, rt, durations, extra, float(dwell_s))
         legs = _legs(rt, by_robot, starts, why, durations, float(dwell_s))
-        cyc = _timeline(cell, legs)
+        cyc = max(leg.end_s for leg in legs)  # the cycle time
         t, q = _sample(cell, cyc, legs, cross_dt)
         clear, coll, pair = swept_samples(cell, [q[r][None] for r in names])
         if not coll.any() or rounds >= max_rounds:
@@ -419,10 +419,6 @@ def _legs(
             ready = s0 + durations[r][i] + dwell
     legs.sort(key=lambda leg: (leg.start_s, leg.robot))
     return legs
-
-
-def _timeline(cell: MultiCell, legs: list[Leg]) -> float:
-    return max(leg.end_s for leg in legs)
 
 
 def _sample(

@@ -255,12 +255,12 @@ class MultiCell:
         for j in range(len(names)):
             for i in range(j):
                 a, b = clouds[i], clouds[j]
-                if a is None or b is None:
+                if a is None or b is None:  # a robot without base geometry: its origin
                     pi, pj = (self.arms[names[k]].base[:3, 3] for k in (i, j))
                     d = float(np.linalg.norm(pi - pj))
                 else:
                     d = float(cKDTree(a).query(b, k=1)[0].min())
-                if d < self.margin or (a is None or b is None) and d < 1e-6:
+                if d < self.margin:
                     raise InputError(
                         f"robot {names[j]}'s base overlaps robot {names[i]}'s: their bases "
                         f"come {d:.3f} m apart (< margin {self.margin:.3f} m); move one",
