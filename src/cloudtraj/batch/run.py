@@ -93,18 +93,23 @@ def _load_cell(ref: str, h: str, allow_outside: bool = False) -> Workcell:
         if ref == "demo":
             cell = Workcell.demo()
         else:
-            got = sha256_hex(Path(ref).read_bytes())
-            if got != h:
-                raise InputError(
-                    "the cell file changed since the jobs were made (hash mismatch)",
-                    file=ref,
-                    field="cell",
-                )
+            _same_file(ref, h)
             cell = Workcell.from_yaml(ref, allow_outside=allow_outside)
         cell.collision_model  # noqa: B018 - precompute the cached grids
         _CELLS[h] = cell
         _CELL_LOADS[h] = _CELL_LOADS.get(h, 0) + 1
         return cell
+
+
+def _same_file(ref: str, h: str) -> None:
+    """Raise InputError when the cell file ``ref`` no longer has the hash ``h`` the jobs were
+    made with (OSError when it cannot be read)."""
+    if sha256_hex(Path(ref).read_bytes()) != h:
+        raise InputError(
+            "the cell file changed since the jobs were made (hash mismatch)",
+            file=ref,
+            field="cell",
+        )
 
 
 _MULTI: dict[str, MultiCell] = {}
@@ -132,13 +137,7 @@ def _load_multi(ref: str, h: str, allow_outside: bool = False) -> MultiCell:
                 field="cell",
             )
         else:
-            got = sha256_hex(Path(ref).read_bytes())
-            if got != h:
-                raise InputError(
-                    "the cell file changed since the jobs were made (hash mismatch)",
-                    file=ref,
-                    field="cell",
-                )
+            _same_file(ref, h)
             cell = MultiCell.from_yaml(ref, allow_outside=allow_outside)
         _MULTI[h] = cell
         _CELL_LOADS[h] = _CELL_LOADS.get(h, 0) + 1
