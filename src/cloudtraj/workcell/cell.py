@@ -243,21 +243,9 @@ class Workcell:
             the cell's folder, too fine a spacing or too many points, a station the robot
             cannot reach, or a station where the robot is already in collision.
         """
-        from cloudtraj.workcell.schema import CellSpec
 
-        file = str(path)
-        folder = Path(path).resolve().parent
-        data = read_yaml(path)
-        _no_booleans(data, file)
-        spec = validate_model(CellSpec, data, file=file)
+        spec, file, folder = _read_spec(path)
         sp = spec.collision.spacing
-        if not sp >= MIN_SPACING_M:
-            raise InputError(
-                f"must be >= {MIN_SPACING_M:g} m (finer sampling would take too many points)",
-                file=file,
-                field="collision.spacing",
-                value=sp,
-            )
         if spec.robots is not None:
             raise InputError(
                 "this file describes a cell of several robots ('robots'); load it with "
@@ -640,6 +628,26 @@ class Workcell:
             f"Workcell({self.name!r}: {self.robot.name}, {len(self.machines)} machines, "
             f"stations {list(self.stations)})"
         )
+
+
+def _read_spec(path: str | os.PathLike[str]) -> tuple[Any, str, Path]:
+    """A cell file read and validated (:class:`~cloudtraj.workcell.schema.CellSpec`), its
+    name and its folder; booleans and too fine a ``collision.spacing`` are refused."""
+    from cloudtraj.workcell.schema import CellSpec
+
+    file = str(path)
+    data = read_yaml(path)
+    _no_booleans(data, file)
+    spec = validate_model(CellSpec, data, file=file)
+    sp = spec.collision.spacing
+    if not sp >= MIN_SPACING_M:
+        raise InputError(
+            f"must be >= {MIN_SPACING_M:g} m (finer sampling would take too many points)",
+            file=file,
+            field="collision.spacing",
+            value=sp,
+        )
+    return spec, file, Path(path).resolve().parent
 
 
 def _base_pose(pose: Any, file: str, field: str) -> Array:

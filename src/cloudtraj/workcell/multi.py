@@ -29,16 +29,14 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from cloudtraj._io import packaged_file, read_yaml, validate_model
+from cloudtraj._io import packaged_file, read_yaml
 from cloudtraj.errors import InputError
 from cloudtraj.workcell.cell import (
-    MIN_SPACING_M,
     Machine,
     Station,
     Workcell,
@@ -48,7 +46,7 @@ from cloudtraj.workcell.cell import (
     _load_robot,
     _load_stations,
     _load_tool,
-    _no_booleans,
+    _read_spec,
 )
 
 if TYPE_CHECKING:
@@ -124,13 +122,8 @@ class MultiCell:
             Any error of :meth:`Workcell.from_yaml`, and: two robots of one name, a station
             without its ``robot`` or naming an unknown one, robot bases that overlap.
         """
-        from cloudtraj.workcell.schema import CellSpec
 
-        file = str(path)
-        folder = Path(path).resolve().parent
-        data = read_yaml(path)
-        _no_booleans(data, file)
-        spec = validate_model(CellSpec, data, file=file)
+        spec, file, folder = _read_spec(path)
         if spec.robots is None:
             raise InputError(
                 "this file describes a cell of one robot; load it with Workcell.from_yaml "
@@ -145,13 +138,6 @@ class MultiCell:
                 field="robot",
             )
         sp = spec.collision.spacing
-        if not sp >= MIN_SPACING_M:
-            raise InputError(
-                f"must be >= {MIN_SPACING_M:g} m (finer sampling would take too many points)",
-                file=file,
-                field="collision.spacing",
-                value=sp,
-            )
         names = [r.name for r in spec.robots]
         for i, nm in enumerate(names):
             if nm in names[:i]:
