@@ -199,6 +199,15 @@ def _run(fn: Any) -> Any:
         )
 
 
+def _names(cell: str) -> Any:
+    """The names of CELL's file (:class:`~cloudtraj.workcell.names.CellNames`), read from
+    its YAML alone: the commands check the stations and robots they were given against
+    them before the cell is loaded and its collision model loaded or built."""
+    from cloudtraj.workcell.names import CellNames
+
+    return CellNames.read(cell)
+
+
 def _cell(
     path: str, allow_outside: bool = False, no_cache: bool = False, model: bool = True
 ) -> Any:
@@ -582,8 +591,6 @@ def plan_cmd(
     console = _console()
 
     def body() -> None:
-        from cloudtraj.planning.api import PlanOptions, PlanRequest, plan
-
         if profile not in PROFILES:
             _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
         _alpha(alpha)
@@ -604,13 +611,22 @@ def plan_cmd(
         if from_ == to:
             _bad("--to", "is the start station: a transfer needs two different stations", to)
         _check_out_dir(out)
+        names = _names(cell)  # a typo answered before the cell and its model are loaded
+        if not names.multi:
+            for arg, name in (("--from", from_), ("--to", to)):
+                names.check_station(name, arg)
         c = _cell(cell, allow_outside, no_cache)
+        from cloudtraj._names import did_you_mean
+        from cloudtraj.planning.api import PlanOptions, PlanRequest, plan
         from cloudtraj.workcell.cell import station_list
 
         for arg, name in (("--from", from_), ("--to", to)):
             if name not in c.stations:
                 _bad(
-                    arg, f"no station named '{name}'; the cell has {station_list(c.stations)}", name
+                    arg,
+                    f"no station named '{name}'{did_you_mean(name, c.stations)}; the cell has "
+                    f"{station_list(c.stations)}",
+                    name,
                 )
         jl = _jerk_limit(jmax)
         if isinstance(jl, tuple) and len(jl) != c.robot.n_joints:
@@ -1375,9 +1391,21 @@ def _options(pop_size: int, generations: int, jmax: str | None = None) -> Any:
     )
 
 
-def _split_leg(spec: str, legs: str, stations: Any) -> tuple[str, str]:
+def _split_leg(spec: str, legs: str, stations: Any, file: str | None = None) -> tuple[str, str]:
     """FROM and TO of a task's ``FROM-TO``: the one cut at a '-' whose two sides are
-    stations of the cell (station names may hold '-', as ``R2-M5``)."""
+    stations of the cell (station names may hold '-', as ``R2-M5``); an error names the
+    cell ``file`` when given."""
+    from cloudtraj.errors import InputError
+
+    try:
+        return _cut_leg(spec, legs, stations)
+    except InputError as exc:
+        if file is None:
+            raise
+        raise InputError(exc.reason, file=file, field=exc.field, value=exc.value) from None
+
+
+def _cut_leg(spec: str, legs: str, stations: Any) -> tuple[str, str]:
     cuts = [(legs[:i], legs[i + 1 :]) for i, ch in enumerate(legs) if ch == "-"]
     cuts = [(a, b) for a, b in cuts if a and b]
     known = [(a, b) for a, b in cuts if a in stations and b in stations]
@@ -1388,7 +1416,14 @@ def _split_leg(spec: str, legs: str, stations: Any) -> tuple[str, str]:
     if len(cuts) == 1:
         a, b = cuts[0]
         unknown = a if a not in stations else b
-        _bad("--task", f"no station named '{unknown}'; the cell has {', '.join(stations)}", spec)
+        from cloudtraj._names import did_you_mean
+
+        _bad(
+            "--task",
+            f"no station named '{unknown}'{did_you_mean(unknown, stations)}; the cell has "
+            f"{', '.join(stations)}",
+            spec,
+        )
     _bad(
         "--task",
         f"no cut of '{legs}' at a '-' gives two stations; the cell has {', '.join(stations)}",
@@ -1486,16 +1521,12 @@ def plan_cell_cmd(
     console = _console()
 
     def body() -> None:
-        from cloudtraj.planning.multi import Task, plan_cell
-
         if profile not in PROFILES:
             _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
         _alpha(alpha)
         _int_in("--seed", seed, 0, MAX_SEED)
         _int_in("--joint-generations", joint_generations, 0, MAX_GENERATIONS)
         _int_in("--processes", processes, 1, MAX_PROCESSES)
-        rapid = _rapid_options(zone=zone, tol_deg=tol_deg, allow_deviation=allow_deviation)
-        opts = _options(pop_size, generations, jmax)
         parsed = []
         for spec in task:
             robot, sep, rest = spec.partition(":")
@@ -1511,8 +1542,18 @@ def plan_cell_cmd(
                 if not (math.isfinite(d) and 0.0 <= d <= MAX_DELAY_S):
                     _bad("--task", f"the delay after @ must lie in [0, {MAX_DELAY_S:g}] s", spec)
             parsed.append((spec, robot, legs, d))
+        names = _names(cell)  # a typo answered before anything heavy is imported or loaded
+        if names.multi and names.complete:
+            for spec, robot, legs, _d in parsed:
+                names.check_robot(robot, "--task")
+                for station in _split_leg(spec, legs, names.stations, names.file):
+                    names.check_station(station, "--task", robot=robot)
+        rapid = _rapid_options(zone=zone, tol_deg=tol_deg, allow_deviation=allow_deviation)
+        opts = _options(pop_size, generations, jmax)
         _check_out_dir(out)
         c = _multi_cell(cell, allow_outside, no_cache)
+        from cloudtraj.planning.multi import Task, plan_cell
+
         tasks = [
             Task(robot, *_split_leg(spec, legs, c.stations), delay_s=d)
             for spec, robot, legs, d in parsed
@@ -1595,17 +1636,17 @@ def cycle_cmd(
     console = _console()
 
     def body() -> None:
-        from cloudtraj.planning.multi_cycle import plan_cell_cycle
-
         if profile not in PROFILES:
             _bad("--profile", f"unknown profile; expected {', '.join(PROFILES)}", profile)
         _alpha(alpha)
         _int_in("--seed", seed, 0, MAX_SEED)
         _float_in("--dwell", dwell, 0.0, MAX_DELAY_S)
         _int_in("--processes", processes, 1, MAX_PROCESSES)
+        names = _names(cell)  # a typo answered before anything heavy is imported or loaded
+        _check_route_names(names, route)
         rapid = _rapid_options(zone=zone, tol_deg=tol_deg, allow_deviation=allow_deviation)
         opts = _options(pop_size, generations, jmax)
-        if _one_robot(cell):
+        if not names.multi:
             _process_cycle(console, cell, route, out, profile, alpha, seed, dwell, opts,
                            processes, allow_outside, no_cache, rapid,
                            allow_infeasible)  # fmt: skip
@@ -1622,6 +1663,7 @@ def cycle_cmd(
         _check_out_dir(out)
         c = _multi_cell(cell, allow_outside, no_cache)
         from cloudtraj.errors import InputError
+        from cloudtraj.planning.multi_cycle import plan_cell_cycle
 
         try:
             with console.status("planning and scheduling every robot's legs"):
@@ -1641,16 +1683,21 @@ def cycle_cmd(
     _run(body)
 
 
-def _one_robot(cell: str) -> bool:
-    """Whether CELL is a cell of one robot ('demo', or a file without 'robots')."""
-    if cell == "twin":
-        return False
-    if cell == "demo":
-        return True
-    from cloudtraj._io import read_yaml
-
-    data = read_yaml(cell)
-    return not (isinstance(data, dict) and "robots" in data)
+def _check_route_names(names: Any, route: list[str]) -> None:
+    """The stations (and robots) of a well-formed ``--route`` against the cell file's
+    names; a malformed one is left to its own checks."""
+    if not names.multi:
+        if len(route) == 1 and "=" not in route[0]:
+            for k, station in enumerate(route[0].split(",")):
+                names.check_station(station.strip(), f"--route[{k}]")
+        return
+    for spec in route:
+        robot, sep, rest = spec.partition("=")
+        if sep and robot:
+            names.check_robot(robot, "--route")
+            for station in (s.strip() for s in rest.split(",")):
+                if station:
+                    names.check_station(station, "--route", robot=robot)
 
 
 def _process_cycle(

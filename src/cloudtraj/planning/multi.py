@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj._names import did_you_mean
 from cloudtraj.errors import InputError
 from cloudtraj.planning.api import plan, problems_for
 from cloudtraj.planning.constraints import search_verdicts
@@ -516,7 +517,8 @@ def _tasks(cell: MultiCell, tasks: Sequence[Task | Mapping[str, Any]]) -> list[T
             raise InputError("expected a Task or a mapping", field=f"tasks[{i}]")
         if t.robot not in cell.arms:
             raise InputError(
-                f"names robot '{t.robot}'; the cell has {', '.join(cell.robot_names)}",
+                f"names robot '{t.robot}'{did_you_mean(t.robot, cell.robot_names)}; the cell "
+                f"has {', '.join(cell.robot_names)}",
                 field=f"tasks[{i}].robot",
                 value=t.robot,
             )
@@ -533,7 +535,8 @@ def _tasks(cell: MultiCell, tasks: Sequence[Task | Mapping[str, Any]]) -> list[T
                 owner = cell.stations.get(v)
                 hint = f"; it is robot {cell.robot_of(v)}'s station" if owner is not None else ""
                 raise InputError(
-                    f"robot {t.robot} has no station '{v}'{hint}; its stations are "
+                    f"robot {t.robot} has no station '{v}'{hint}"
+                    f"{did_you_mean(v, cell.arm(t.robot).stations)}; its stations are "
                     f"{', '.join(cell.arm(t.robot).stations)}",
                     field=f"tasks[{i}].{role}",
                     value=v,

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj._names import did_you_mean
 from cloudtraj.errors import InputError, NoPlanError
 from cloudtraj.planning.multi import (
     FAST_OPTIONS,
@@ -217,7 +218,8 @@ def _routes(cell: MultiCell, routes: Mapping[str, Sequence[str]]) -> dict[str, l
     for r, seq in routes.items():
         if r not in cell.arms:
             raise InputError(
-                f"names robot '{r}'; the cell has {', '.join(cell.robot_names)}",
+                f"names robot '{r}'{did_you_mean(r, cell.robot_names)}; the cell has "
+                f"{', '.join(cell.robot_names)}",
                 field=f"routes.{r}",
             )
         if isinstance(seq, str) or len(seq) < 2:
@@ -226,7 +228,8 @@ def _routes(cell: MultiCell, routes: Mapping[str, Sequence[str]]) -> dict[str, l
             if s not in cell.arm(r).stations:
                 hint = f"; it is robot {cell.robot_of(s)}'s station" if s in cell.stations else ""
                 raise InputError(
-                    f"robot {r} has no station '{s}'{hint}; its stations are "
+                    f"robot {r} has no station '{s}'{hint}"
+                    f"{did_you_mean(s, cell.arm(r).stations)}; its stations are "
                     f"{', '.join(cell.arm(r).stations)}",
                     field=f"routes.{r}[{i}]",
                     value=s,

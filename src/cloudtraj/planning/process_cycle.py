@@ -118,10 +118,12 @@ def route_loads(cell: Workcell, route: Sequence[str], field: str = "route") -> l
     order = list(cell.stations)
     for k, name in enumerate(names):
         if name not in cell.stations:
+            from cloudtraj._names import did_you_mean
             from cloudtraj.workcell.cell import station_list
 
             raise InputError(
-                f"no station named '{name}'; the cell has {station_list(cell.stations)}",
+                f"no station named '{name}'{did_you_mean(name, cell.stations)}; the cell has "
+                f"{station_list(cell.stations)}",
                 field=f"{field}[{k}]",
                 value=name,
             )

@@ -490,10 +490,12 @@ class PlanRequest:
         """(q (n,) rad, name) of a start or goal; the request keeps its canonical form."""
         if isinstance(what, str):
             if what not in cell.stations:
+                from cloudtraj._names import did_you_mean
                 from cloudtraj.workcell.cell import station_list
 
                 raise InputError(
-                    f"no station named '{what}'; the cell has {station_list(cell.stations)}",
+                    f"no station named '{what}'{did_you_mean(what, cell.stations)}; the cell "
+                    f"has {station_list(cell.stations)}",
                     field=role,
                     value=what,
                 )

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from cloudtraj._fields import MAX_COORD_M, MAX_INERTIA, MAX_MASS_KG
 from cloudtraj._io import field_path, packaged_file, read_yaml, validate_model
+from cloudtraj._names import did_you_mean
 from cloudtraj.errors import InputError, UnitsWarning
 from cloudtraj.geometry.pointcloud.cloud import MM_EXTENT_WARN_M
 from cloudtraj.robot.model import Robot
@@ -666,7 +667,8 @@ class Workcell:
     def station(self, name: str) -> Station:
         if name not in self.stations:
             raise InputError(
-                f"no station named '{name}'; the cell has {station_list(self.stations)}",
+                f"no station named '{name}'{did_you_mean(name, self.stations)}; the cell has "
+                f"{station_list(self.stations)}",
                 field="station",
                 value=name,
             )

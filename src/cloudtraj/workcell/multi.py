@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj._io import packaged_file, read_yaml
+from cloudtraj._names import did_you_mean
 from cloudtraj.errors import InputError
 from cloudtraj.workcell.cell import (
     Machine,
@@ -306,7 +307,8 @@ class MultiCell:
         """The single-robot view of ``robot``: its robot, base, tool, stations, the machines."""
         if robot not in self.arms:
             raise InputError(
-                f"no robot named '{robot}'; the cell has {', '.join(self.arms)}",
+                f"no robot named '{robot}'{did_you_mean(robot, self.arms)}; the cell has "
+                f"{', '.join(self.arms)}",
                 field="robot",
                 value=robot,
             )
@@ -323,7 +325,8 @@ class MultiCell:
             if station in arm.stations:
                 return r
         raise InputError(
-            f"no station named '{station}'; the cell has {', '.join(self.stations)}",
+            f"no station named '{station}'{did_you_mean(station, self.stations)}; the cell "
+            f"has {', '.join(self.stations)}",
             field="station",
             value=station,
         )
