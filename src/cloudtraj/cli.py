@@ -79,7 +79,114 @@ EXIT_CODES: dict[Status, int] = {
 #: Bad input (an argument or a file's field): nothing is done.
 EXIT_BAD_INPUT = 2
 
+#: the rich markup the help texts mean (the examples in bold); any other '[' is literal
+_HELP_TAGS = ("[bold]", "[/bold]", "[/]")
+
+
+def _help_text(text: str | None) -> str | None:
+    """A help text as rich should read it: its paragraphs re-flowed (the source's line
+    breaks are not the terminal's) and every '[' escaped but for :data:`_HELP_TAGS`, so
+    that ``[cf1,cf4,cf6,cfx]`` or a user's ``[0, 1]`` is printed, never taken as markup."""
+    if not text:
+        return text
+    import inspect
+    import re
+
+    paragraphs = inspect.cleandoc(text).split("\n\n")
+    flowed = "\n\n".join(" ".join(p.split()) for p in paragraphs)
+
+    def escape(m: re.Match[str]) -> str:
+        kept = m.group(0).startswith("\\") or flowed.startswith(_HELP_TAGS, m.start())
+        return m.group(0) if kept else "\\["
+
+    return re.sub(r"\\?\[", escape, flowed)
+
+
+def _as_option(param: Any) -> Any:
+    """``param`` seen as an option (for its value's metavar)."""
+    import types
+
+    return types.SimpleNamespace(
+        param_type_name="option",
+        is_flag=False,
+        type_descriptor=getattr(param, "type_descriptor", None),
+        type=getattr(param, "type", None),
+    )
+
+
+def _metavar(param: Any) -> str:
+    """A click-style metavar: CELL for an argument, TEXT/INTEGER/FLOAT/PATH for an option's
+    value, none for a flag (its two forms, --figures/--no-figures, say it all)."""
+    if param.param_type_name == "argument":
+        return str(param.name).upper()
+    if getattr(param, "is_flag", False):
+        return ""
+    desc = getattr(param, "type_descriptor", None)  # typer >= 0.16; click's type before
+    ann = getattr(desc, "annotation", None) if desc is not None else None
+    if ann is None:
+        name = str(getattr(getattr(param, "type", None), "name", "text")).upper()
+        return {"STRING": "TEXT"}.get(name, name)
+    import typing
+
+    args = [a for a in typing.get_args(ann) if a is not type(None)] or [ann]
+    kind = args[0]
+    while typing.get_origin(kind) is list:
+        kind = typing.get_args(kind)[0]
+    if isinstance(kind, type) and issubclass(kind, os.PathLike):
+        return "PATH"
+    return {int: "INTEGER", float: "FLOAT", bool: ""}.get(kind, "TEXT")  # type: ignore[call-overload]
+
+
+class _Help:
+    """What the help of every command shares: re-flowed, escaped help texts (the
+    command's and its parameters'), click-style metavars, and a usage line that names
+    an argument CELL, not {cell}."""
+
+    def _fix_help(self) -> None:
+        me: Any = self
+        me.help = _help_text(me.help)
+        me.short_help = _help_text(me.short_help)
+        for param in me.params:
+            param.help = _help_text(getattr(param, "help", None))
+            if param.metavar is None:
+                param.metavar = _metavar(param)
+            if param.param_type_name == "argument" and hasattr(param, "display_type_rich"):
+                # typer >= 0.16 prints an argument's type beside its name: TEXT, not <str>
+                kind = _metavar(_as_option(param))
+                param.display_type_rich = lambda ctx, kind=kind: kind
+
+    def get_help_option(self, ctx: Any) -> Any:
+        opt = super().get_help_option(ctx)  # type: ignore[misc]
+        if opt is not None:
+            opt.metavar = ""
+        return opt
+
+
+class _Command(_Help, typer.core.TyperCommand):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._fix_help()
+
+    def collect_usage_pieces(self, ctx: Any) -> list[str]:
+        me: Any = self
+        rv = [me.options_metavar] if me.options_metavar else []
+        for param in me.get_params(ctx):
+            if param.param_type_name != "argument":
+                rv.extend(param.get_usage_pieces(ctx))
+                continue
+            name = param.metavar + ("..." if param.nargs != 1 else "")
+            rv.append(name if param.required else f"[{name}]")
+        return rv
+
+
+class _Group(_Help, typer.core.TyperGroup):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._fix_help()
+
+
 app = typer.Typer(
+    cls=_Group,
     add_completion=False,
     no_args_is_help=True,
     rich_markup_mode="rich",
@@ -418,7 +525,7 @@ def _progress_bar(console: Any) -> Any:
     )
 
 
-@app.command()
+@app.command(cls=_Command)
 def demo(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("demo_out"),
     quick: Annotated[bool, typer.Option(help="Small search (under 2 minutes on 2 cores).")] = False,
@@ -533,11 +640,11 @@ def _demo_interrupted(out: Path, started: float) -> None:
     )
 
 
-@app.command("plan")
+@app.command("plan", cls=_Command)
 def plan_cmd(
     cell: CellArg,
-    from_: Annotated[str, typer.Option("--from", help="Start station.")],
-    to: Annotated[str, typer.Option("--to", help="Goal station.")],
+    from_: Annotated[str, typer.Option("--from", metavar="STATION", help="Start station.")],
+    to: Annotated[str, typer.Option("--to", metavar="STATION", help="Goal station.")],
     profile: Annotated[
         str, typer.Option(help="quintic | quintic-via | sextic-via | bspline")
     ] = "bspline",
@@ -689,7 +796,7 @@ def plan_cmd(
     _run(body)
 
 
-@app.command()
+@app.command(cls=_Command)
 def check(
     cell: CellArg,
     traj: Annotated[
@@ -776,7 +883,7 @@ def check(
     _run(body)
 
 
-@app.command()
+@app.command(cls=_Command)
 def export(
     plan_json: Annotated[
         list[Path],
@@ -987,7 +1094,7 @@ def _export_cell(cell: str | None, plans: list[tuple[Path, Any]]) -> Any:
     return _cell(cell or "demo")
 
 
-@app.command("cell")
+@app.command("cell", cls=_Command)
 def cell_cmd(
     cell: CellArg,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("cell_out"),
@@ -1130,7 +1237,7 @@ def _list_cell(console: Any, cell: str, allow_outside: bool) -> None:
     console.print(ts)
 
 
-@app.command()
+@app.command(cls=_Command)
 def retime(
     waypoints: Annotated[Path, typer.Argument(help="CSV of joint waypoints (rad), one per row.")],
     vmax: Annotated[
@@ -1299,7 +1406,7 @@ def main_batch(
         return plan_many(jobs, client=client, out=out, progress=progress)
 
 
-@app.command()
+@app.command(cls=_Command)
 def batch(
     jobs: Annotated[
         Path, typer.Argument(help="A jobs YAML file (cell + list of jobs; lists sweep).")
@@ -1463,7 +1570,7 @@ def _write_multi(
         _fail(1, f"{out / 'cell_plan.json'}: status {res.status.value}; {viol}; {what}")
 
 
-@app.command("plan-cell")
+@app.command("plan-cell", cls=_Command)
 def plan_cell_cmd(
     cell: MultiCellArg,
     task: Annotated[
@@ -1568,7 +1675,7 @@ def plan_cell_cmd(
     _run(body)
 
 
-@app.command("cycle")
+@app.command("cycle", cls=_Command)
 def cycle_cmd(
     cell: Annotated[
         str,
@@ -1810,7 +1917,7 @@ def _floats(arg: str, text: str | None, n: int) -> list[float] | None:
     return vals
 
 
-@app.command()
+@app.command(cls=_Command)
 def scan(
     scans: Annotated[
         list[Path], typer.Argument(help="Scan files: PLY, PCD, XYZ/TXT/CSV, NPY, E57, LAS/LAZ.")
