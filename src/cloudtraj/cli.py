@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Annotated, Any, NoReturn  # noqa: E402
 import typer  # noqa: E402
 
 import cloudtraj._interrupt as _interrupt  # noqa: E402
+from cloudtraj._capped import clearance_text  # noqa: E402
 from cloudtraj._limits import (  # noqa: E402
     MAX_CHECK_SAMPLES,
     MAX_DT,
@@ -598,7 +599,8 @@ def demo(
                 fmt_jerk(r["jerk_rad2_s5"]),
                 f"{r['execution_time_s']:.3f}",
                 r["via_points"],
-                f"{r['min_clearance_m']:.4f} ({p} vs {q}, t = {r['min_clearance_time_s']:.3f} s)",
+                f"{clearance_text(r['min_clearance_m'], r['min_clearance_cap_m'])} ({p} vs {q}, "
+                f"t = {r['min_clearance_time_s']:.3f} s)",
                 "yes" if r["feasible"] else "no",
             )
         console.print(t)
@@ -785,7 +787,8 @@ def plan_cmd(
         a, b = (escape(x) for x in least.pair)
         console.print(
             f"{res.status.value}: time {res.execution_time_s:.3f} s, jerk "
-            f"{res.jerk_integral:.4g}, clearance {res.min_clearance_m:.4f} m ({a} vs {b}, "
+            f"{res.jerk_integral:.4g}, clearance "
+            f"{clearance_text(res.min_clearance_m, c.collision_model.max_distance)} ({a} vs {b}, "
             f"t = {least.time_s:.3f} s); wrote {escape(str(out))}"
         )
         if stopped:
@@ -864,11 +867,13 @@ def check(
             if cl is not None and pr is not None and np.isfinite(cl).any():
                 i = int(np.argmin(cl))
                 x, y = (escape(v) for v in pr[i])
-                by.append(f"{what} {cl[i]:.4f} m ({x} vs {y}, t = {tt[i]:.3f} s)")
+                cl_i = clearance_text(float(cl[i]), c.collision_model.max_distance)
+                by.append(f"{what} {cl_i} ({x} vs {y}, t = {tt[i]:.3f} s)")
         if by:
             console.print("clearance by kind: " + "; ".join(by))
         console.print(
-            f"min clearance {ver.min_clearance_m:.4f} m ({escape(a)} vs {escape(b)}, t = "
+            f"min clearance {clearance_text(ver.min_clearance_m, c.collision_model.max_distance)}"
+            f" ({escape(a)} vs {escape(b)}, t = "
             f"{least.time_s:.3f} s); peak ratios v "
             f"{ver.velocity_ratio.max():.3f}, a {ver.acceleration_ratio.max():.3f}, "
             f"torque {ver.torque_ratio.max():.3f}"
@@ -1175,7 +1180,8 @@ def cell_cmd(
             conf = ",".join(str(v) for v in row["conf"])
             console.print(
                 f"station {escape(row['name'])}: TCP ({xyz}) mm, q = \\[{qd}] deg, conf "
-                f"\\[{conf}], clearance {least.clearance_m:.4f} m ({escape(a)} vs {escape(b)})",
+                f"\\[{conf}], clearance {clearance_text(least.clearance_m, cm.max_distance)} "
+                f"({escape(a)} vs {escape(b)})",
                 soft_wrap=True,
             )
         console.print(f"wrote {out}/cell_top.png, cell_iso.png, cell_viewer.html")
@@ -1866,7 +1872,7 @@ def _process_cycle(
             )  # fmt: skip
     except DeviationError as exc:
         raise _deviation(exc) from None
-    _print_legs(console, leg_rows(c, cyc))
+    _print_legs(console, leg_rows(c, cyc), c.collision_model.max_distance)
     lines = sum(s.approach.duration_s + s.retract.duration_s for s in cyc.steps)
     waits = sum(s.process.dwell_s for s in cyc.steps)
     console.print(
@@ -1886,8 +1892,9 @@ def _process_cycle(
         _fail(EXIT_CODES[Status.INFEASIBLE], f"{out / 'process_cycle.json'}: {refused}; {what}")
 
 
-def _print_legs(console: Any, rows: list[Any]) -> None:
-    """The legs of a pick-and-place cycle as a table (names from the file: never markup)."""
+def _print_legs(console: Any, rows: list[Any], cap_m: float) -> None:
+    """The legs of a pick-and-place cycle as a table (names from the file: never markup;
+    a clearance at the collision query's cap ``cap_m`` said so)."""
     from rich.table import Table
     from rich.text import Text
 
@@ -1899,7 +1906,7 @@ def _print_legs(console: Any, rows: list[Any]) -> None:
     for r in rows:
         table.add_row(
             Text(r.leg), f"{r.load_kg:g}", f"{r.time_s:.3f}", f"{r.torque_ratio:.3f}",
-            f"{r.clearance_m:.4f}", "yes" if r.feasible else "NO",
+            clearance_text(r.clearance_m, cap_m).removesuffix(" m"), "yes" if r.feasible else "NO",
         )  # fmt: skip
     console.print(table)
 

@@ -120,3 +120,9 @@ def test_the_cycles_robot_robot_clearance_is_measured_not_the_swept_bound(
     rec = cycle.to_dict()
     assert rec["robot_robot_clearance_m"] == got
     assert rec["robot_robot_swept_clearance_m"] == cycle.cross_swept_clearance_m
+    # issue 39: a figure at the query's cap says so, in the record and the summary
+    capped = want >= cap
+    assert rec["robot_robot_clearance_at_cap"] is capped
+    assert rec["robot_robot_clearance_cap_m"] == cap
+    said = f"robot-robot clearance ≥ {cap:g} m (the query's cap)"
+    assert (said in cycle.summary()) is capped, cycle.summary()

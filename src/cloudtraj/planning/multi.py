@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj._capped import clearance_text
 from cloudtraj._names import did_you_mean
 from cloudtraj.errors import InputError
 from cloudtraj.planning.api import plan, problems_for
@@ -144,6 +145,9 @@ class CellPlan:
     timings: dict[str, float] = field(default_factory=dict)
     #: candidates the joint search evaluated (robot-robot checks included)
     joint_evaluations: int = 0
+    #: the cap of the robot-robot distance query (the cross model's max_distance, m):
+    #: ``cross_clearance_m`` at it means at least that much
+    cross_cap_m: float = float("inf")
 
     @property
     def feasible(self) -> bool:
@@ -195,6 +199,7 @@ class CellPlan:
             wall_time_s=self.wall_time_s,
             seed=self.seed,
             cell=self.cell,
+            cross_cap_m=self.cross_cap_m,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -220,7 +225,8 @@ class CellPlan:
     def summary(self) -> str:
         lines = [
             f"{self.status.value}: makespan {self.makespan_s:.3f} s, jerk {self.jerk_integral:.4g}"
-            f" rad^2/s^5, robot-robot clearance {self.cross_clearance_m:.3f} m",
+            f" rad^2/s^5, robot-robot clearance "
+            f"{clearance_text(self.cross_clearance_m, self.cross_cap_m, 3)}",
         ]
         for r in self.robots:
             lines.append(
@@ -854,6 +860,7 @@ def _finish(
         "robots": tuple(robots),
         "cross_clearance_m": cross_clear,
         "cross_swept_clearance_m": swept_clear,
+        "cross_cap_m": float(cell.cross_model.max_distance),
         "cross_pair": pair,
         "cross_time_s": cross_t,
         "independent_collides": indep_collides,

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj._capped import at_cap, clearance_text
 from cloudtraj._names import did_you_mean
 from cloudtraj.errors import InputError, NoPlanError
 from cloudtraj.planning.multi import (
@@ -100,6 +101,9 @@ class CellCycle:
     #: samples (< margin is a collision); ``cross_clearance_m`` is the measured least
     #: distance at the 1 ms samples (exact up to the cross model's max_distance)
     cross_swept_clearance_m: float = float("nan")
+    #: the cap of the robot-robot distance query (the cross model's max_distance, m):
+    #: ``cross_clearance_m`` at it means at least that much
+    cross_cap_m: float = float("inf")
 
     @property
     def feasible(self) -> bool:
@@ -171,6 +175,8 @@ class CellCycle:
             "jerk_integral": num(self.jerk_integral),
             "min_clearance_m": num(least),
             "robot_robot_clearance_m": num(self.cross_clearance_m),
+            "robot_robot_clearance_at_cap": at_cap(self.cross_clearance_m, self.cross_cap_m),
+            "robot_robot_clearance_cap_m": num(self.cross_cap_m),
             "robot_robot_closest_time_s": num(self.cross_time_s),
             "robot_robot_swept_clearance_m": num(self.cross_swept_clearance_m),
             "violations": list(self.violations),
@@ -199,7 +205,7 @@ class CellCycle:
         lines = [
             f"{self.status.value}: cycle {self.cycle_time_s:.3f} s, jerk "
             f"{self.jerk_integral:.4g} rad^2/s^5, robot-robot clearance "
-            f"{self.cross_clearance_m:.3f} m, waits "
+            f"{clearance_text(self.cross_clearance_m, self.cross_cap_m, 3)}, waits "
             + ", ".join(f"{r} {w:.2f} s" for r, w in self.waits_s().items())
         ]
         for leg in self.legs:
@@ -524,4 +530,5 @@ def _verify(
         seed=seed,
         cell=cell.name,
         cross_swept_clearance_m=float(clear[0, k]),
+        cross_cap_m=float(cell.cross_model.max_distance),
     )

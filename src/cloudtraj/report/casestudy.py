@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import json
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from cloudtraj._capped import CAP_NOTE, at_cap
 from cloudtraj._io import atomic_write_text
 from cloudtraj.report._escape import html_text, md_text
 
@@ -65,7 +67,12 @@ def table_rows(study: CaseStudy, cell: Any = None) -> list[dict[str, Any]]:
         where: dict[str, Any] = {}
         if cell is not None:
             least = least_clearance_profile(cell, r.trajectory)
-            where = {"min_clearance_pair": list(least.pair), "min_clearance_time_s": least.time_s}
+            where = {
+                "min_clearance_pair": list(least.pair),
+                "min_clearance_time_s": least.time_s,
+                # the collision query stops at its cap: a figure there means at least it
+                "min_clearance_cap_m": float(cell.collision_model.max_distance),
+            }
         rows.append(
             {
                 "case": LABEL[prof],
@@ -112,6 +119,8 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         a = "-" if r["alpha"] is None else f"{r['alpha']:.2f}"
         clear = f"{r['min_clearance_m']:.4f}"
+        if at_cap(r["min_clearance_m"], r.get("min_clearance_cap_m", math.inf)):
+            clear = f"≥ {r['min_clearance_cap_m']:g} {CAP_NOTE}"
         if "min_clearance_pair" in r:
             p, q = r["min_clearance_pair"]
             clear += f" ({_cell(p)} vs {_cell(q)}, t = {r['min_clearance_time_s']:.3f} s)"

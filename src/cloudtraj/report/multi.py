@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from cloudtraj._capped import clearance_text
 from cloudtraj._io import atomic_write_text
 from cloudtraj.planning.multi import CellPlan
 from cloudtraj.planning.multi_cycle import CellCycle, Leg
@@ -208,7 +209,8 @@ def _report(cyc: CellCycle, files: dict[str, str], title: str) -> str:
         f"**{status}**: {md_text(message)}",
         "",
         f"Cycle time **{cyc.cycle_time_s:.3f} s**, summed jerk {cyc.jerk_integral:.4g} "
-        f"rad²/s⁵, least robot-robot clearance {cyc.cross_clearance_m:.4f} m "
+        f"rad²/s⁵, least robot-robot clearance "
+        f"{clearance_text(cyc.cross_clearance_m, cyc.cross_cap_m)} "
         f"(t = {cyc.cross_time_s:.3f} s; measured at the 1 ms samples; the verdict's swept "
         f"bound between samples {cyc.cross_swept_clearance_m:.4f} m).",
         "",
