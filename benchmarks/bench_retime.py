@@ -2,11 +2,13 @@
 
 Sections (ours and the alternative side by side):
 
-0. Published tasks: Fang 2020 T1 (rest to rest, 6 joints, degrees) at α = 1 and
-   α = 0.999 against Ruckig's exact time and Fang's published 4.092 s; at α = 0.999 the
-   objective of our answer beside the α = 1 answer's under the same objective (issue 26:
-   never worse than what it already knows). Yu 2025 T4 and Fang T2 are not in the
-   repository (their waypoints are needed to add them).
+0. Published tasks (``shared/data/retime/published-tasks.yaml``): Fang 2020 T1 and T2
+   (rest to rest, 6 joints) at α = 1, 0.999 and 0.99 against Ruckig's exact time and
+   Fang's published times; at α < 1 the objective of our answer beside the α = 1
+   answer's under the same objective (issue 26: never worse than what it already knows).
+   Yu 2025 T4 (four waypoints) at α = 1 against Yu's 7.144 s, and (full run) two lower
+   bounds: the shortest Ruckig chain a global search (differential evolution over every
+   waypoint state) finds, and each joint alone through its own waypoints (issue 37).
 
 1. Rest to rest, one segment: random 6-joint tasks with random limits; our α = 1 time
    against Ruckig's time-optimal time (target ≤ 1.05×; median and worst).
@@ -28,7 +30,9 @@ limits, and it passes the waypoints.
 
 5. α monotonicity and "never worse" on the multi-waypoint paths: at α = 0.999 and 0.9,
    the count of paths where our answer scores worse, under its own objective, than the
-   α = 1 answer, and the count where it is faster than the α = 1 answer.
+   α = 1 answer, the count where it is shorter than the α = 1 answer (target 0), and
+   the count where Ruckig chained through its waypoint states is shorter than α = 1 (a
+   basin the α = 1 search missed).
 
 Every one of our trajectories is checked at 0.1 ms samples too (velocity, acceleration,
 jerk ≤ their limits, no tolerance).
@@ -47,6 +51,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import argparse  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -130,37 +135,127 @@ def section_rest_to_rest(count: int) -> None:
     print(f"   limit or waypoint violations (exact peaks, 0.1 ms): {bad}")
 
 
-def section_published() -> None:
-    d = np.pi / 180.0
-    V = np.array([100, 95, 100, 150, 130, 110.0]) * d
-    A = np.array([60, 60, 75, 70, 90, 80.0]) * d
-    J = np.array([60, 66, 85, 70, 75, 70.0]) * d
-    W = np.array([[-10, 20, 15, 150, 30, 120], [55, 35, 30, 10, 70, 25.0]]) * d
+TASKS = Path(__file__).resolve().parents[2] / "shared/data/retime/published-tasks.yaml"
+
+
+def published_tasks() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """name -> (waypoints (m, 6) rad, limits (3, 6) rad/s, rad/s^2, rad/s^3)."""
+    import yaml
+
+    path = TASKS if TASKS.is_file() else Path("/work/shared/data/retime/published-tasks.yaml")
+    out = {}
+    for name, t in yaml.safe_load(path.read_text())["tasks"].items():
+        if "limits_rad" in t:
+            lim = np.array([t["limits_rad"][k] for k in ("velocity", "acceleration", "jerk")])
+        else:
+            lim = np.deg2rad([t["limits"][k] for k in ("velocity", "acceleration", "jerk")])
+        q = np.array(t["waypoints_rad"]) if "waypoints_rad" in t else np.deg2rad(t["waypoints_deg"])
+        out[name] = (np.asarray(q, dtype=float), np.asarray(lim, dtype=float))
+    return out
+
+
+def chain_global(q, lim, seeds=(0,), maxiter=300, popsize=20) -> float:
+    """The shortest chain of Ruckig's exact segments through q found by a global search
+    (scipy's differential evolution) over every interior waypoint's velocity and
+    acceleration (as fractions of the limits), then the pattern search from it. Each
+    segment between given states takes Ruckig's minimum time, so over all states this is
+    the minimum time through the waypoints under the limits; the search is global in
+    intent, not proven."""
+    from scipy.optimize import differential_evolution
+
+    from cloudtraj.trajectory._retime_chain import Chain
+
+    m, n = q.shape
+    ch = Chain(q, lim)
+    scale = lim[:2].T[None]
+
+    def states(x):
+        X = np.zeros((m, n, 2))
+        X[1:-1] = x.reshape(m - 2, n, 2) * scale
+        return X
+
+    def total(x):
+        X = states(x)
+        for i in range(1, m - 1):
+            for j in range(n):
+                if not ch.safe_joint(i, j, X[i, j, 0], X[i, j, 1]):
+                    return 1e3
+        t = float(np.sum(ch.times(X)))
+        return t if np.isfinite(t) else 1e3
+
+    best = None
+    for seed in seeds:
+        r = differential_evolution(
+            total, [(-1.0, 1.0)] * (2 * n * (m - 2)), seed=seed, maxiter=maxiter,
+            popsize=popsize, tol=1e-10, polish=False,
+        )  # fmt: skip
+        if best is None or r.fun < best.fun:
+            best = r
+    _, T, _, _ = ch.improve_states(states(best.x), max_calls=20_000)
+    return float(np.sum(T))
+
+
+def section_published(full: bool) -> None:
     z = np.zeros(6)
-    ref = ruckig_time(W[0], z, z, W[1], z, z, V, A, J)
-    print("\n0. published tasks")
-    fast = retime(W, V, A, J, 1.0)
-    print(
-        f"   Fang 2020 T1, alpha=1: ours {float(fast.duration):.3f} s | Ruckig {ref:.3f} s | "
-        f"Fang 4.092 s   limits at 0.1 ms: {'ok' if check(fast, W, V, A, J) else 'VIOLATED'}"
-    )
-    for a in (0.999, 0.99):
-        tr = retime(W, V, A, J, a)
-        jf = float(np.sum(fast.jerk_integral()))
-        f_fast = a * 6 * float(fast.duration) + (1 - a) * jf
+    print("\n0. published tasks (shared/data/retime/published-tasks.yaml)")
+    tasks = published_tasks()
+    for name, paper in (("fang2020_task1", "Fang 4.092 s"), ("fang2020_task2", "Fang 1.944 s")):
+        W, (V, A, J) = tasks[name]
+        ref = ruckig_time(W[0], z, z, W[1], z, z, V, A, J)
+        fast = retime(W, V, A, J, 1.0)
         print(
-            f"   Fang 2020 T1, alpha={a}: ours {float(tr.duration):.3f} s, objective "
-            f"{tr.info.objective:.4f} (returned: {tr.info.chosen}; solver {tr.info.status}) | "
-            f"the alpha=1 answer scores {f_fast:.4f}   "
-            f"{'ok' if tr.info.objective <= f_fast * (1 + 1e-12) else 'WORSE'}"
+            f"   {name}, alpha=1: ours {float(fast.duration):.3f} s | Ruckig {ref:.3f} s | "
+            f"{paper}   limits at 0.1 ms: {'ok' if check(fast, W, V, A, J) else 'VIOLATED'}"
         )
-    print("   Yu 2025 T4, Fang 2020 T2: waypoints not in the repository (not run)")
+        for a in (0.999, 0.99):
+            tr = retime(W, V, A, J, a)
+            jf = float(np.sum(fast.jerk_integral()))
+            f_fast = a * 6 * float(fast.duration) + (1 - a) * jf
+            print(
+                f"   {name}, alpha={a}: ours {float(tr.duration):.3f} s, objective "
+                f"{tr.info.objective:.4f} (returned: {tr.info.chosen}) | the alpha=1 answer "
+                f"scores {f_fast:.4f}   "
+                f"{'ok' if tr.info.objective <= f_fast * (1 + 1e-12) else 'WORSE'}"
+            )
+    W, lim = tasks["yu2025_task4"]
+    V, A, J = lim
+    t0 = time.perf_counter()
+    fast = retime(W, V, A, J, 1.0)
+    dt = time.perf_counter() - t0
+    ok = check(fast, W, V, A, J)
+    print(
+        f"   yu2025_task4, alpha=1: ours {float(fast.duration):.3f} s ({dt * 1e3:.0f} ms) | "
+        f"Yu 2025 7.144 s | limits at 0.1 ms: {'ok' if ok else 'VIOLATED'}"
+    )
+    for a in (0.999, 0.9):
+        tr = retime(W, V, A, J, a)
+        print(f"   yu2025_task4, alpha={a}: ours {float(tr.duration):.3f} s (>= alpha=1: "
+              f"{'yes' if float(tr.duration) >= float(fast.duration) else 'NO'})")  # fmt: skip
+    if not full:
+        print("   (the lower bounds: full run only)")
+        return
+    # Lower bounds: every trajectory through the waypoints under the limits is a chain of
+    # segments between its waypoint states, each no shorter than Ruckig's for those
+    # states; a joint alone is a relaxation (its waypoint times need not be the others').
+    glob = chain_global(W, lim, seeds=(0, 1))
+    alone = [chain_global(W[:, j : j + 1], lim[:, j : j + 1], seeds=(0, 1), maxiter=500,
+                          popsize=30) for j in range(6)]  # fmt: skip
+    jb = int(np.argmax(alone))
+    print(
+        f"   yu2025_task4 bounds: the chain's global search (differential evolution, 2 "
+        f"seeds) {glob:.3f} s; each joint alone (the same search on its own waypoints) "
+        f"{', '.join(f'{t:.3f}' for t in alone)} s: joint {jb + 1} alone needs "
+        f"{alone[jb]:.3f} s > 7.144 s. Ours is {float(fast.duration) / glob - 1:+.2%} "
+        f"from the global search, {float(fast.duration) / alone[jb] - 1:+.2%} from the "
+        "one-joint bound"
+    )
 
 
 def section_alpha(count: int) -> None:
     rng = np.random.default_rng(2)
     worse = {0.999: 0, 0.9: 0}
     faster = {0.999: 0, 0.9: 0}
+    through = {0.999: 0, 0.9: 0}
     bad = 0
     for _ in range(count):
         m = int(rng.integers(3, 9))
@@ -174,11 +269,16 @@ def section_alpha(count: int) -> None:
             f1 = a * 6 * T1 + (1 - a) * J1
             worse[a] += tr.info.objective > f1 * (1 + 1e-12)
             faster[a] += float(tr.duration) < T1 * (1 - 1e-12)
+            # Ruckig chained through the alpha < 1 answer's own waypoint states: a start
+            # the alpha = 1 search does not have (it would need the alpha < 1 solve).
+            c = ruckig_chain(q, tr.info.velocities, tr.info.accelerations, VMAX, AMAX, JMAX)
+            through[a] += c < T1 * (1 - 1e-9)
     print(f"\n5. alpha < 1 against the alpha = 1 answer, {count} random paths (3-8 waypoints)")
     for a in worse:
         print(
             f"   alpha={a}: scores worse than the alpha=1 answer under its own objective: "
-            f"{worse[a]} (target 0); faster than alpha=1 (monotonicity broken): {faster[a]}"
+            f"{worse[a]} (target 0); shorter than alpha=1: {faster[a]} (target 0); "
+            f"Ruckig chained through its waypoint states shorter than alpha=1: {through[a]}"
         )
     print(f"   limit or waypoint violations (exact peaks, 0.1 ms): {bad}")
 
@@ -240,14 +340,15 @@ def section_compute(count: int) -> None:
     print(f"\n3. compute, {count} random 6-joint paths with 5 waypoints, one core, best of 3")
     for name, arr in (
         ("ours, alpha=1", ours),
-        ("ours, alpha=0.999 (not a target)", ours1),
+        ("ours, alpha=0.999", ours1),
         ("TOPP-RA (v/a only, no jerk)", theirs),
     ):
         print(
             f"   {name:<32} median {np.median(arr) * 1e3:6.1f} ms   "
             f"90th percentile {np.percentile(arr, 90) * 1e3:6.1f} ms"
         )
-    print("   (target: ours <= 20 ms median, <= 50 ms 90th percentile)")
+    print("   (targets: alpha=1 <= 20 ms median, <= 50 ms 90th percentile (issue 26); "
+          "alpha=0.999 <= 30 ms median (issue 37))")  # fmt: skip
 
 
 def section_smooth(count: int) -> None:
@@ -282,7 +383,7 @@ def main() -> None:
     n1, n2, n3, n4 = (100, 30, 10, 5) if args.quick else (1000, 200, 50, 30)
     t0 = time.perf_counter()
     print("cloudtraj retime vs Ruckig (jerk-limited, time-optimal) and TOPP-RA (v/a only)")
-    section_published()
+    section_published(not args.quick)
     section_rest_to_rest(n1)
     section_multi(n2, None, "alpha=1 (Ruckig chain through improved waypoint states)")
     section_compute(n3)

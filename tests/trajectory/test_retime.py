@@ -358,6 +358,77 @@ def test_multi_waypoint_alpha_monotone_and_never_worse(seed: int, m: int) -> Non
         assert tr.info.objective <= (alpha * 6 * T + (1 - alpha) * J) * (1 + 1e-12)
 
 
+def _random_task(seed: int):
+    """A random task: 3-6 waypoints of 2-6 joints, random v/a/j limits (rad, s)."""
+    rng = np.random.default_rng(seed)
+    m, n = int(rng.integers(3, 7)), int(rng.integers(2, 7))
+    q = rng.uniform(-2.0, 2.0, (m, n))
+    vm, am = rng.uniform(0.5, 3.0, n), rng.uniform(1.0, 20.0, n)
+    return q, vm, am, am * rng.uniform(2.0, 30.0, n)
+
+
+def _alpha_one_is_the_fastest(seed: int) -> None:
+    q, vm, am, jm = _random_task(seed)
+    fast = retime(q, vm, am, jm, 1.0)
+    T1 = float(fast.duration)
+    for alpha in (0.999, 0.9, 0.5):
+        tr = retime(q, vm, am, jm, alpha)
+        assert float(tr.duration) >= T1 * (1 - 1e-12), (seed, alpha)
+        _check_limits(tr, vm, am, jm)
+    # ... and no slower than stopping at every waypoint (double-S rest to rest, Ruckig's
+    # exact time per segment) or the quintic B-spline through the same waypoints slowed
+    # uniformly to its exact limits.
+    z = np.zeros(q.shape[1])
+    stops = sum(_ruckig_time(q[i], z, z, q[i + 1], z, z, vm, am, jm) for i in range(len(q) - 1))
+    assert T1 <= stops * (1 + 1e-9)
+    from cloudtraj.trajectory.bspline import QuinticBSpline
+
+    dq = np.abs(np.diff(q, axis=0))
+    spl = QuinticBSpline.from_intervals(q, np.max(double_s_time(dq, vm, am, jm), axis=1))
+    pk = spl.peaks()
+    lam = max(np.max(pk.qd / vm), np.sqrt(np.max(pk.qdd / am)), np.cbrt(np.max(pk.qddd / jm)))
+    assert T1 <= float(spl.duration) * lam * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_alpha_one_is_the_fastest_on_random_tasks(seed: int) -> None:
+    """Issue 37: for every α < 1 the duration is ≥ the α = 1 duration on the same task."""
+    _alpha_one_is_the_fastest(seed)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(3, 43))
+def test_alpha_one_is_the_fastest_on_random_tasks_fuzzed(seed: int) -> None:
+    _alpha_one_is_the_fastest(seed)
+
+
+def _published(name: str):
+    import yaml
+    from tests.conftest import SHARED
+
+    f = SHARED / "data/retime/published-tasks.yaml"
+    if not f.is_file():
+        pytest.skip("shared/data/retime/published-tasks.yaml is not present")
+    task = yaml.safe_load(f.read_text())["tasks"][name]
+    lim = task["limits"]
+    v, a, j = (np.array(lim[k], dtype=float) * D2R for k in ("velocity", "acceleration", "jerk"))
+    return np.array(task["waypoints_deg"], dtype=float) * D2R, v, a, j
+
+
+def test_yu2025_task4_alpha_one() -> None:
+    """Yu 2025 Task 4 (four waypoints, Fang's Task 1 limits): α = 1 was 8.506 s, while
+    α = 0.9 returned 8.002 s (issue 37). Now α = 1 is the fastest, below 7.70 s (the
+    chain's best found by a global search is 7.667 s, joint 3 alone needs 7.52 s; see
+    bench_retime), within the limits at 0.1 ms, through the waypoints."""
+    q, v, a, j = _published("yu2025_task4")
+    fast = retime(q, v, a, j, 1.0)
+    assert float(fast.duration) < 7.70
+    _check_limits(fast, v, a, j)
+    assert np.max(np.abs(fast(fast.info.waypoint_times) - q)) < 1e-9
+    slow = retime(q, v, a, j, 0.9)
+    assert float(slow.duration) >= float(fast.duration)
+
+
 def test_alpha_one_is_ruckig_exact_per_segment() -> None:
     """At α = 1 every segment between the reported waypoint states takes Ruckig's exact
     minimum time for those states (independent call), and the chain stops nowhere."""

@@ -194,14 +194,15 @@ class Chain:
         return T, [t >= T * (1.0 - 1e-3) for t in own]
 
     def improve_states(
-        self, X: FloatArray, max_calls: int = 4000
+        self, X: FloatArray, max_calls: int = 4000, tol: float = TOL
     ) -> tuple[FloatArray, FloatArray, bool, int]:
         """Coordinate pattern search on the interior states X (m, n, 2) for a shorter chain.
 
         Each interior waypoint's velocity and acceleration of one joint change two segment
         times only; a step is kept when the sum of those two drops. Joints that set
         neither segment's duration are skipped. Steps start at a tenth of the limit,
-        double after a success and halve after a failure, down to :data:`TOL` of the limit.
+        double after a success and halve after a failure, down to ``tol`` of the limit
+        (default :data:`TOL`).
         Deterministic. Returns (X, segment times, converged, sweeps): converged is False
         when the budget of ``max_calls`` Ruckig calls ran out first.
         """
@@ -215,7 +216,7 @@ class Chain:
         lim2 = self.lim[:2].T.tolist()  # (n, 2)
         wlim = [w[:2].T.tolist() for w in self.wp_lim]  # per waypoint (n, 2)
         step = [[[0.1 * lim2[j][c] for c in range(2)] for j in range(n)] for _ in range(m)]
-        floor = [[TOL * lim2[j][c] for c in range(2)] for j in range(n)]
+        floor = [[tol * lim2[j][c] for c in range(2)] for j in range(n)]
         rel = [[0.1, 0.1] for _ in range(m)]  # relative steps of the coupled moves
         glob = [0.1, 0.1]
         start = self.calls
@@ -226,7 +227,7 @@ class Chain:
             moved = False
             # The most coupled move: every interior velocity (acceleration) scaled at once.
             for c in range(2):
-                if glob[c] < TOL:
+                if glob[c] < tol:
                     continue
                 total = sum(T)
                 best_all = None
@@ -259,7 +260,7 @@ class Chain:
                 # speed up together; one at a time none can).
                 for c in range(2):
                     rs = rel[i][c]
-                    if rs < TOL:
+                    if rs < tol:
                         continue
                     base = T[i - 1] + T[i]
                     best = None
@@ -315,8 +316,8 @@ class Chain:
                             moved = True
             if (
                 not moved
-                and max(glob) < TOL
-                and all(rel[i][c] < TOL for i in range(1, m - 1) for c in range(2))
+                and max(glob) < tol
+                and all(rel[i][c] < tol for i in range(1, m - 1) for c in range(2))
                 and all(
                     step[i][j][c] < floor[j][c]
                     for i in range(1, m - 1)

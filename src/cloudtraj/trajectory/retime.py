@@ -17,9 +17,12 @@ How
   segment (:mod:`cloudtraj.trajectory._retime_chain`); the chain of those segments is
   shortened by a deterministic pattern search over the interior waypoint states (each
   joint's state at a waypoint changes two segment times only; joints that set neither
-  segment's duration are skipped). It starts from the better of rest at every waypoint
-  (double-S per segment) and velocities from the neighbouring mean speeds. Without
-  ruckig installed, the Hermite solve below is used instead.
+  segment's duration are skipped). It is a local search, so it runs from several starts
+  and keeps the shortest: the best of rest at every waypoint (double-S per segment),
+  mean speeds and the whole motion's double-S; the quintic B-spline's states; a turning
+  start (a joint that turns back at a waypoint passes it braking at full acceleration);
+  and two velocity-direction starts from a fixed seed. Without ruckig installed, the
+  Hermite solve below is used instead.
 * **α < 1 or a fixed duration**: every waypoint interval is split into ``knots`` equal
   pieces; each piece is a quintic Hermite polynomial between the states ``(q, q̇, q̈)``
   of its two knots, so the trajectory is C² (jerk may jump at a knot). The decision
@@ -38,6 +41,9 @@ How
   ``α N λT + (1-α) J/λ⁵`` is least at ``λ⁶ = 5(1-α)J/(αNT)``). ``info.chosen`` says which
   won, ``info.status``/``info.reason`` whether the solve converged and why not. So the
   α < 1 answer never scores worse than the α = 1 answer under its own objective.
+* **α = 1 is the fastest**: an α < 1 candidate shorter than the α = 1 answer is
+  stretched to its duration before it is scored (λ ≥ 1 keeps the limits), so no α < 1
+  answer is shorter than what ``retime(..., alpha=1)`` returns for the same task.
 """
 
 from __future__ import annotations
@@ -670,19 +676,23 @@ def retime(
     t_seg = np.maximum(t_seg, floor)
 
     if m == 2 and a == 1.0 and D is None:
-        traj, lam = _make_feasible(rest_to_rest(q[0], q[1], lim[0], lim[1], lim[2]), lim, True)
-        T = float(traj.duration)
-        z = np.zeros((2, n))
-        exact = _Cand("double-s", traj, np.array([0.0, T]), z, z.copy(), np.array([T]),
-                      "double-s", 1, 0, 0, True, "exact",
-                      Fallback.NONE if lam == 1.0 else Fallback.SCALED)  # fmt: skip
-        return _finish(exact, q, lim, a, _checks(robot, constraint))
+        return _finish(_double_s_cand(q, lim), q, lim, a, _checks(robot, constraint))
 
     checks = _checks(robot, constraint)
     best = _solve(
         q, lim, a, P, int(samples), D, w_user, int(max_iter), float(tol), t_seg, robot, checks
     )
     return _finish(best, q, lim, a, checks)
+
+
+def _double_s_cand(q: FloatArray, lim: FloatArray) -> _Cand:
+    """Two waypoints: the exact synchronized time-optimal double-S."""
+    traj, lam = _make_feasible(rest_to_rest(q[0], q[1], lim[0], lim[1], lim[2]), lim, True)
+    T = float(traj.duration)
+    z = np.zeros((2, q.shape[1]))
+    fb = Fallback.NONE if lam == 1.0 else Fallback.SCALED
+    return _Cand("double-s", traj, np.array([0.0, T]), z, z.copy(), np.array([T]), "double-s",
+                 1, 0, 0, True, "exact", fb)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -715,19 +725,22 @@ class _Cand:
         )
 
 
-def _best_stretch(c: _Cand, a: float, D: float | None) -> _Cand:
-    """The candidate slowed uniformly (λ ≥ 1 keeps every limit) to its best objective.
+def _best_stretch(c: _Cand, a: float, D: float | None, T_min: float = 0.0) -> _Cand:
+    """The candidate slowed uniformly (λ ≥ 1 keeps every limit) to its best objective, and
+    to at least ``T_min`` s.
 
     With a fixed duration D: stretched to D. Otherwise ``α·N·λT + (1-α)·J/λ⁵`` is least at
-    ``λ = (5(1-α)J / (α N T))^(1/6)``."""
+    ``λ = (5(1-α)J / (α N T))^(1/6)``, and on ``λ ≥ T_min / T`` (the objective is convex
+    in λ) at the larger of the two."""
     T = float(c.traj.duration)
     if D is not None:
         return c.stretched(D / T) if T < D else c
-    if a >= 1.0 or a <= 0.0:
-        return c
-    J = float(np.sum(c.traj.jerk_integral()))
-    n = c.traj.n_joints
-    lam = (5.0 * (1.0 - a) * J / (a * n * T)) ** (1.0 / 6.0)
+    lam = 1.0
+    if 0.0 < a < 1.0:
+        J = float(np.sum(c.traj.jerk_integral()))
+        n = c.traj.n_joints
+        lam = (5.0 * (1.0 - a) * J / (a * n * T)) ** (1.0 / 6.0)
+    lam = max(lam, T_min / T)
     return c.stretched(lam) if lam > 1.0 else c
 
 
@@ -754,7 +767,10 @@ def _solve(
     compared with the α = 1 answer, the one-piece Hermite solve (``knots > 1``) and
     double-S rest to rest on every interval, each first slowed until the torque limits
     and the constraint hold, then to its best objective."""
+    m = q.shape[0]
     if a == 1.0 and D is None:
+        if m == 2:
+            return _double_s_cand(q, lim)
         chain = _chain_cand(q, lim, t_seg, robot)
         if chain is not None:
             return chain
@@ -768,7 +784,12 @@ def _solve(
     cands.append(_stops_cand(q, lim))
     if checks:
         cands = [_slowed(c, checks) for c in cands]
-    scored = [_best_stretch(c, a, D) for c in cands]
+    # No α < 1 answer is faster than the α = 1 answer (what retime(α=1) returns, ``fast``
+    # slowed as _finish would): a faster candidate is stretched to its duration.
+    T_min = (
+        0.0 if D is not None else float(next(c for c in cands if c.name == "alpha=1").traj.duration)
+    )
+    scored = [_best_stretch(c, a, D, T_min) for c in cands]
     objs = [_objective(c.traj, a, D) for c in scored]
     best = scored[int(np.argmin(objs))]
     if best is not scored[0]:  # report the solve's own verdict with the winner
@@ -861,6 +882,9 @@ def _stops_cand(q: FloatArray, lim: FloatArray) -> _Cand:
         t0 = float(b[-1])
         wt.append(t0)
     traj = PiecewisePolynomial._from_arrays(np.concatenate(br), np.concatenate(cs))
+    # Shifted breaks move the exact peaks by an ulp: check the whole chain once more.
+    traj, lam = _make_feasible(traj, lim, True)
+    wt = [t * lam for t in wt]
     z = np.zeros((m, n))
     w = np.diff(np.asarray(wt))
     return _Cand("double-s per segment", traj, np.asarray(wt), z, z.copy(), w, "double-s", 1,
@@ -894,13 +918,88 @@ def _whole_motion_start(q: FloatArray, lim: FloatArray) -> FloatArray:
     return X
 
 
+def _quintic_start(q: FloatArray, lim: FloatArray, t_seg: FloatArray) -> FloatArray:
+    """Waypoint states (m, n, 2) of the C⁴ quintic B-spline through the waypoints on the
+    intervals ``t_seg``, slowed uniformly until its exact peaks meet the limits."""
+    from cloudtraj.trajectory.bspline import QuinticBSpline
+
+    spl = QuinticBSpline.from_intervals(q, t_seg)
+    _, s = _peak_ratio(spl, lim)
+    lam = max(s, 1e-12) * (1.0 + 1e-9)
+    t = np.concatenate([[0.0], np.cumsum(t_seg)])
+    t[-1] = float(spl.duration)
+    smp = spl.sample(t)
+    X = np.stack([smp.qd / lam, smp.qdd / lam**2], axis=-1)
+    X[0] = 0.0
+    X[-1] = 0.0
+    return np.asarray(X, dtype=np.float64)
+
+
+def _more_starts(
+    q: FloatArray, lim: FloatArray, ch: Any, mean: FloatArray, extra: list[FloatArray]
+) -> list[FloatArray]:
+    """The α = 1 search's further starts (m, n, 2) each, made safe for the chain (a joint's
+    state a waypoint cannot both reach and leave is set to rest):
+
+    * ``extra`` (the caller's: the quintic B-spline's states, :func:`_quintic_start`);
+    * *turning*: mean-speed velocities, and at a waypoint where a joint turns back its
+      full acceleration towards the way back (the fastest reversal passes the waypoint
+      braking, not at rest);
+    * :data:`_N_DIRECTIONS` velocity-direction starts from a fixed seed (deterministic):
+      each interior joint state forwards, backwards or at rest at a random fraction of its
+      limit, a turning joint braking at a random fraction of its acceleration limit."""
+    m, n = q.shape
+    d = np.diff(q, axis=0)
+    left = d[:-1]
+    turn = np.sign(left) * np.sign(d[1:]) < 0.0  # (m-2, n)
+    back = -np.sign(left) * lim[1]
+    out = [np.asarray(X, dtype=np.float64).copy() for X in extra]
+    X = mean.copy()
+    X[1:-1, :, 1] = np.where(turn, back, 0.0)
+    out.append(X)
+    rng = np.random.default_rng(20260101)
+    for _ in range(_N_DIRECTIONS):
+        X = mean.copy()
+        sgn = rng.choice(np.array([-1.0, 0.0, 1.0]), size=(m - 2, n))
+        X[1:-1, :, 0] = sgn * rng.uniform(0.05, 0.6, (m - 2, n)) * lim[0]
+        X[1:-1, :, 1] = np.where(turn, back * rng.uniform(0.0, 1.0, (m - 2, n)), 0.0)
+        out.append(X)
+    for X in out:
+        X[0] = 0.0
+        X[-1] = 0.0
+        for i in range(1, m - 1):
+            for j in range(n):
+                if not ch.safe_joint(i, j, X[i, j, 0], X[i, j, 1]):
+                    X[i, j, 1] = 0.0
+                    if not ch.safe_joint(i, j, X[i, j, 0], 0.0):
+                        X[i, j, 0] = 0.0
+    return out
+
+
+#: Random velocity-direction starts of the α = 1 search (:func:`_more_starts`).
+_N_DIRECTIONS = 2
+
+#: The step floor (fraction of the limits) of the α = 1 search's first pass over its
+#: starts; the shortest is then searched on to :data:`~._retime_chain.TOL`. On 25 random
+#: 6-joint paths the totals are within 0.04 % of searching every start to TOL, for 56 %
+#: of the Ruckig calls.
+_COARSE = 3e-2
+
+
 def _chain_cand(
     q: FloatArray,
     lim: FloatArray,
     t_seg: FloatArray,
     robot: Robot | None = None,
+    extra_starts: list[FloatArray] | None = None,
 ) -> _Cand | None:
     """Ruckig chained through improved waypoint states (None without ruckig).
+
+    The pattern search runs coarsely (steps down to :data:`_COARSE` of the limits) from
+    the best of rest (double-S at every waypoint), mean speeds and the whole-motion start,
+    and from every start of :func:`_more_starts` (``extra_starts``, the quintic B-spline's
+    states, a turning start, random velocity directions); the shortest is searched on to
+    :data:`~cloudtraj.trajectory._retime_chain.TOL`.
 
     With a robot whose torque limits are finite, the torque is a constraint of the solve:
     every segment whose 1 ms torque envelope exceeds a limit gets its own kinematic
@@ -913,6 +1012,7 @@ def _chain_cand(
         ch = Chain(q, lim)
     except ImportError:
         return None
+    extra_starts = [] if extra_starts is None else extra_starts
     m, n = q.shape
     starts = [np.zeros((m, n, 2)), _mean_speed_start(q, lim, t_seg)[:, :, 1:]]
     if m > 2:
@@ -922,7 +1022,18 @@ def _chain_cand(
     if not np.isfinite(min(totals)):
         return None
     budget = 400 * n * max(m - 2, 1)
-    X, T, conv, sweeps = ch.improve_states(X0, max_calls=budget)
+    if m > 2:  # every start searched coarsely, the shortest one then to TOL
+        X, T, conv, sweeps = ch.improve_states(X0, max_calls=budget, tol=_COARSE)
+        more = [*extra_starts, _quintic_start(q, lim, t_seg)]
+        for Xs in _more_starts(q, lim, ch, starts[1], more):
+            Xk, Tk, _, sk = ch.improve_states(Xs, max_calls=budget, tol=_COARSE)
+            sweeps += sk
+            if float(np.sum(Tk)) < float(np.sum(T)) * (1.0 - 1e-12):
+                X, T, X0 = Xk, Tk, Xs
+    else:
+        X = X0
+    X, T, conv, sw = ch.improve_states(X, max_calls=budget)
+    sweeps += sw
     raw, wt = ch.to_pp(X)
     torque = robot is not None and bool(np.any(np.isfinite(robot.limits.torque)))
     rounds = 0
