@@ -4,7 +4,9 @@ The scene, in the cell frame (the robot base frame of ``demo_cell.yaml``): the s
 the four machines' boxes (their bottoms on the floor unseen), a floor around them, two
 fence walls, a cable tray on two posts, and the robot with its gripper at a known
 configuration. Every point gets 2 mm Gaussian noise; 1 % of the points are outliers spread
-uniformly over the scene's box. The scan is then moved into a scanner frame (turned and
+uniformly over the scene's box. With ``close=True`` two more: a fence panel (2 m high,
+5 cm thick, 4 m long) standing 5 cm behind M3's back, and a wall (3 m high, 3 m long,
+scanned on its one face) 10 cm beside M1. The scan is then moved into a scanner frame (turned and
 shifted away from the cell frame) and written in millimetres.
 """
 
@@ -23,6 +25,8 @@ from cloudtraj.workcell.cell import pose_matrix
 FLOOR, ROBOT, OUTLIER = 0, 1, 2
 MACHINE0 = 10  # machine i of the demo file: MACHINE0 + i
 FENCE_A, FENCE_B, TRAY = 20, 21, 22
+#: of ``make_scan(..., close=True)``: a fence 5 cm behind M3, a wall 10 cm beside M1
+FENCE_C, WALL = 23, 24
 #: the robot's configuration during the scan: turned to the free sector between M3 and M4
 Q_SCAN = np.array([1.05, -0.3, 0.3, 0.0, 0.5, 0.0])
 #: the scanner frame's pose in the cell frame is inv(T_SCAN_CELL); the robot base pose in
@@ -111,7 +115,30 @@ def _axis_pose(T, axis):
     return T @ R[axis] if axis in R else T
 
 
-def make_scan(n_points: int = 5_000_000, seed: int = 7, unit: float = 0.001) -> SyntheticScan:
+def _machine_frame(spec: dict, name: str) -> np.ndarray:
+    m = next(m for m in spec["machines"] if m["name"] == name)
+    return pose_matrix(m["pose"].get("xyz", [0, 0, 0]), m["pose"].get("rpy_deg", [0, 0, 0]))
+
+
+def close_walls(spec: dict) -> tuple[list, list, list]:
+    """The faces of the fence behind M3 and of the wall beside M1 (``close=True``), and the
+    footprints (centre xy, unit direction, half length) cut out of the floor under them."""
+    P3 = _machine_frame(spec, "M3")  # M3's back is its local y = -1.4 (the tank's far side)
+    fence = _box_faces((4.0, 0.05, 2.0), P3 @ pose_matrix([0.0, -1.4 - 0.05 - 0.025, 1.0]), True)
+    P1 = _machine_frame(spec, "M1")  # M1's side is its local x = -0.65 (the body's)
+    o = P1[:3, :3] @ np.array([-0.65 - 0.10, -2.0, 0.0]) + P1[:3, 3]
+    u = P1[:3, :3] @ np.array([0.0, 3.0, 0.0])  # local y from -2.0 to 1.0
+    wall = [(3.0 * 3.0, o, u, np.array([0.0, 0.0, 3.0]))]  # its one face, towards M1
+    foot = [
+        ((P3 @ [0.0, -1.475, 0.0, 1.0])[:2], P3[:2, 0], 2.0),
+        ((o + u / 2)[:2], u[:2] / np.linalg.norm(u[:2]), 1.5),
+    ]
+    return fence, wall, foot
+
+
+def make_scan(
+    n_points: int = 5_000_000, seed: int = 7, unit: float = 0.001, close: bool = False
+) -> SyntheticScan:
     """The synthetic scan of about ``n_points`` points (see the module docstring)."""
     rng = np.random.default_rng(seed)
     spec = _demo_spec()
@@ -141,6 +168,11 @@ def make_scan(n_points: int = 5_000_000, seed: int = 7, unit: float = 0.001) -> 
     for x in (-1.3, 1.3):
         tray += _box_faces((0.05, 0.05, 2.35), pose_matrix([x, tray_y, 1.175]), True)
     surfaces.append((TRAY, tray))
+    feet: list = []
+    if close:
+        fence_c, wall, feet = close_walls(spec)
+        surfaces.append((FENCE_C, fence_c))
+        surfaces.append((WALL, wall))
     # the floor, out to the fences, without the footprints of what stands on it
     x0, x1, y0, y1 = fa_x - 0.3, hi[0] + 0.8, tray_y - 0.8, fb_y + 0.3
     floor_area = (x1 - x0) * (y1 - y0)
@@ -189,6 +221,11 @@ def make_scan(n_points: int = 5_000_000, seed: int = 7, unit: float = 0.001) -> 
     covered |= np.abs(fl[:, 1] - fb_y) < 0.03
     for x in (-1.3, 1.3):
         covered |= (np.abs(fl[:, 0] - x) < 0.03) & (np.abs(fl[:, 1] - tray_y) < 0.03)
+    for c, t, half in feet:  # under the close fence and wall
+        r = fl[:, :2] - c
+        along = r @ t
+        across = r @ np.array([-t[1], t[0]])
+        covered |= (np.abs(along) <= half) & (np.abs(across) < 0.03)
     fl = fl[~covered]
     pts.append(fl)
     labs.append(np.full(len(fl), FLOOR))

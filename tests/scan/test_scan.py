@@ -20,6 +20,7 @@ from cloudtraj.errors import InputError  # noqa: E402
 from cloudtraj.scan import ScanOptions, read_voxels, segment  # noqa: E402
 from cloudtraj.scan import read as scan_read  # noqa: E402
 from cloudtraj.scan.pipeline import scan_to_cell  # noqa: E402
+from cloudtraj.scan.read import read_points_in  # noqa: E402
 from cloudtraj.scan.segment import FLOOR, ROBOT, _gap_clusters  # noqa: E402
 from cloudtraj.workcell.cell import pose_matrix  # noqa: E402
 
@@ -56,13 +57,40 @@ def evaluate(scan: syn.SyntheticScan, seg) -> dict:
             "iou": _iou(box[0], box[1], o.lo, o.hi),
             "object": o.name,
         }
-    for lab, key in ((syn.FENCE_A, "fence_a"), (syn.FENCE_B, "fence_b"), (syn.TRAY, "tray")):
+    keys = [(syn.FENCE_A, "fence_a"), (syn.FENCE_B, "fence_b"), (syn.TRAY, "tray")]
+    keys += [(syn.FENCE_C, "fence_c"), (syn.WALL, "wall")]
+    for lab, key in keys:
         f = fate[scan.labels == lab]
-        out[key] = {
-            "kept": float(np.mean(f >= 0)),
-            "objects": {seg.objects[j].name for j in np.unique(f[f >= 0])},
-        }
+        if len(f):
+            out[key] = {
+                "kept": float(np.mean(f >= 0)),
+                "objects": {seg.objects[j].name for j in np.unique(f[f >= 0])},
+            }
     return out
+
+
+def check_targets(scan: syn.SyntheticScan, seg, ev: dict) -> None:
+    """The issue's targets: every machine one object of its own with IoU >= 0.9 and none
+    of its points removed, floor >= 99.5 % and robot >= 99.9 % removed, every fence, wall
+    and the tray kept (99 %) in one object of its own (a wall or fence object for the
+    fences and walls), every object of a machine's points holding no other's."""
+    assert ev["floor_removed"] >= 0.995, ev["floor_removed"]
+    assert ev["robot_removed"] >= 0.999, ev["robot_removed"]
+    names = set()
+    for name, m in ev["machines"].items():
+        assert m["objects"] == 1 and m["iou"] >= 0.9 and m["removed"] == 0, (name, m)
+        names.add(m["object"])
+    assert len(names) == 4  # four different objects
+    others = set()
+    present = [k for k in ("fence_a", "fence_b", "tray", "fence_c", "wall") if k in ev]
+    for key in present:
+        k = ev[key]
+        assert k["kept"] >= 0.99 and len(k["objects"]) == 1, (key, k)
+        (obj,) = k["objects"]
+        if key != "tray":
+            assert obj.startswith("wall_" if key == "wall" else "fence_"), (key, obj)
+        others.add(obj)
+    assert len(others) == len(present) and not others & names  # each its own object
 
 
 @pytest.fixture(scope="module")
@@ -95,35 +123,60 @@ def small_seg(small_scan, demo, tmp_path_factory):
     seg = segment(
         grid, robot=demo.robot, q_scan=syn.Q_SCAN, tool_points=demo.tool.cloud.points,
         tool_covering=demo.tool.covering[0], options=ScanOptions(voxel=0.02),
+        points=lambda v: read_points_in([p], grid, v, scale=0.001, transform=T),
     )  # fmt: skip
     return seg, p
+
+
+@pytest.mark.slow
+def test_a_fence_5_cm_behind_a_machine_and_a_wall_10_cm_beside_another_stay_apart(demo, tmp_path):
+    """The close scan (a fence 5 cm behind M3, a wall 10 cm beside M1; 2 M points, 2 cm
+    voxels): each machine its own object, the fence a fence and the wall a wall, the floor
+    removed point by point without a machine point (against the truth of every point)."""
+    scan = syn.make_scan(2_000_000, seed=5, close=True)
+    p = tmp_path / "close.ply"
+    syn.write_ply(p, scan.points)
+    rep = scan_to_cell(
+        [p], tmp_path / "cell", scale=0.001, base=syn.BASE_IN_SCAN, q_scan_deg=Q_DEG,
+        options=ScanOptions(voxel=0.02),
+    )  # fmt: skip
+    seg = rep.segmentation
+    ev = evaluate(scan, seg)
+    check_targets(scan, seg, ev)
+    assert ev["machines"]["M3"]["iou"] >= 0.9 and ev["machines"]["M1"]["iou"] >= 0.9
+    walls = sorted(o.name for o in seg.objects if o.is_wall)
+    assert walls == ["fence_1", "fence_2", "fence_3", "wall_1"], walls
+    # the floor rule, point by point: within the noise of the plane and no machine's foot
+    fp = seg.floor_points
+    assert fp is not None and 0.0015 <= fp.sigma <= 0.0025  # the scan's 2 mm noise
+    _accounted(seg)
+    text = rep.cell_file.read_text()
+    assert "  - name: wall_1\n" in text and "  - name: fence_3\n" in text
+
+
+def _accounted(seg) -> None:
+    """Every point is accounted for: removed by a step or in an object, once."""
+    kinds = {FLOOR, ROBOT, -3}
+    assert np.all((seg.labels >= 0) | np.isin(seg.labels, list(kinds)))
+    assert sum(s.points for s in seg.steps) + sum(o.n_points for o in seg.objects) == (
+        seg.grid.n_points
+    )
+
+
+def ev_keys(ev: dict) -> list[str]:
+    """The names of the objects holding the fences, walls and the tray."""
+    return [n for k in ("fence_a", "fence_b", "tray", "fence_c", "wall") if k in ev
+            for n in ev[k]["objects"]]  # fmt: skip
 
 
 def test_synthetic_scan_gives_each_machine_as_one_object(small_scan, small_seg):
     """2 M points at 2 cm voxels (the 5 M point, 1.5 cm case is the slow test below)."""
     seg, _ = small_seg
     ev = evaluate(small_scan, seg)
-    assert ev["floor_removed"] >= 0.995, ev
-    assert ev["robot_removed"] >= 0.995, ev
-    names = set()
-    for name, m in ev["machines"].items():
-        assert m["objects"] == 1, (name, m)
-        assert m["iou"] >= 0.9, (name, m)
-        assert m["removed"] <= 1e-3 * 250_000 / 4, (name, m)  # see the slow test for 5 M
-        names.add(m["object"])
-    assert len(names) == 4  # four different objects
-    for key in ("fence_a", "fence_b", "tray"):
-        assert ev[key]["kept"] >= 0.99 and len(ev[key]["objects"]) == 1, (key, ev[key])
+    check_targets(small_scan, seg, ev)
     # the fences, the tray and the machines are seven different objects
-    others = {next(iter(ev[k]["objects"])) for k in ("fence_a", "fence_b", "tray")}
-    assert len(others | names) == 7
-    # every voxel is accounted for: removed kinds or objects
-    kinds = {FLOOR, ROBOT, -3}
-    assert np.all((seg.labels >= 0) | np.isin(seg.labels, list(kinds)))
-    steps = {s.name: s for s in seg.steps}
-    assert sum(s.points for s in steps.values()) + sum(o.n_points for o in seg.objects) == (
-        seg.grid.n_points
-    )
+    assert len(set(ev_keys(ev)) | {m["object"] for m in ev["machines"].values()}) == 7
+    _accounted(seg)
 
 
 @pytest.mark.slow
@@ -133,11 +186,7 @@ def test_five_million_point_scan_in_millimetres_meets_the_targets(tmp_path, demo
     syn.write_ply(p, scan.points)
     rep = scan_to_cell([p], tmp_path / "cell", scale=0.001, base=syn.BASE_IN_SCAN, q_scan_deg=Q_DEG)
     ev = evaluate(scan, rep.segmentation)
-    assert ev["floor_removed"] >= 0.995 and ev["robot_removed"] >= 0.995, ev
-    for name, m in ev["machines"].items():
-        assert m["objects"] == 1 and m["iou"] >= 0.9, (name, m)
-    for key in ("fence_a", "fence_b", "tray"):
-        assert ev[key]["kept"] >= 0.99 and len(ev[key]["objects"]) == 1, (key, ev[key])
+    check_targets(scan, rep.segmentation, ev)
 
 
 def test_single_linkage_is_exact_against_scipy():

@@ -16,7 +16,12 @@ from numpy.typing import NDArray
 
 from cloudtraj._io import yaml_input_error
 from cloudtraj.errors import InputError, printable
-from cloudtraj.scan.read import DEFAULT_MAX_BYTES, read_voxels, scan_point_count
+from cloudtraj.scan.read import (
+    DEFAULT_MAX_BYTES,
+    read_points_in,
+    read_voxels,
+    scan_point_count,
+)
 from cloudtraj.scan.segment import ScanOptions, Segmentation, renamed, segment
 from cloudtraj.scan.write import ROBOT_FILE, CellHeader, write_scan_cell
 
@@ -231,9 +236,13 @@ def scan_to_cell(
             value=b.tolist(),
         )
     t1 = time.perf_counter()
+
+    def points(voxels: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        return read_points_in(list(scans), grid, voxels, scale=scale, transform=T, crop=crop)
+
     seg = segment(
         grid, robot=robot, q_scan=q, tool_points=tool.cloud.points if tool.cloud is not None
-        else None, tool_covering=tool.covering[0], options=opt,
+        else None, tool_covering=tool.covering[0], options=opt, points=points,
     )  # fmt: skip
     secs["segment"] = time.perf_counter() - t1
     if names:

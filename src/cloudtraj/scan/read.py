@@ -32,6 +32,7 @@ __all__ = [
     "ScanPoint",
     "VoxelGrid",
     "las_layout",
+    "read_points_in",
     "read_voxels",
     "scan_point_count",
 ]
@@ -266,6 +267,44 @@ def read_voxels(
     return VoxelGrid(
         keys, cnt, cen / cnt[:, None], float(voxel), n_read, n_cropped, lo, hi, farthest=far
     )
+
+
+def read_points_in(
+    paths: list[str | os.PathLike[str]] | list[Path],
+    grid: VoxelGrid,
+    voxels: NDArray[np.int64],
+    *,
+    scale: float = 1.0,
+    transform: F64 | None = None,
+    crop: F64 | None = None,
+) -> tuple[F64, NDArray[np.int64]]:
+    """The scan points of some voxels, read again: a second pass over files that
+    :func:`read_voxels` read into ``grid`` with the same ``scale``, ``transform`` and
+    ``crop`` (so that each point falls in the voxel it was counted in).
+
+    voxels : (k,) int64, sorted — indices into the grid's voxels.
+
+    Returns (points (m, 3) float, m, cell frame; their voxels (m,) int64, indices into
+    the grid), in file order.
+    """
+    want = grid.keys[np.asarray(voxels, dtype=np.int64)]
+    pts_acc: list[F64] = []
+    vox_acc: list[NDArray[np.int64]] = []
+    if len(want) == 0:
+        return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
+    for p in paths:
+        for chunk in _chunks(Path(p)):
+            pts = np.asarray(chunk, dtype=np.float64).reshape(-1, 3) * scale
+            if transform is not None:
+                pts = pts @ transform[:3, :3].T + transform[:3, 3]
+            if crop is not None:
+                pts = pts[np.all((pts >= crop[0]) & (pts <= crop[1]), axis=1)]
+            k = grid.key_of(pts)
+            at = np.minimum(np.searchsorted(want, k), len(want) - 1)
+            hit = want[at] == k
+            pts_acc.append(pts[hit])
+            vox_acc.append(np.asarray(voxels, dtype=np.int64)[at[hit]])
+    return np.concatenate(pts_acc), np.concatenate(vox_acc)
 
 
 def _xyz(v: F64) -> str:

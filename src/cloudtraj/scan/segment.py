@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -20,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cloudtraj.errors import InputError, printable
+from cloudtraj.scan.planes import Wall, find_walls, in_slab
 from cloudtraj.scan.read import VoxelGrid, _pack, _unpack
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -45,11 +47,17 @@ class ScanOptions:
         to its ``outlier_neighbours`` nearest voxels exceeds the mean of that distance by
         ``outlier_std`` standard deviations is an outlier; so is a voxel that touches no
         other (of its 26 neighbours), and, where the median voxel holds 3 points or more, a
-        voxel of a single point touching one other at most.
+        voxel of a single point touching one other at most, or lying off the plane of its
+        10 nearest voxels by more than three times their spread and half a voxel.
     keep_outliers : keep the outliers as obstacles (they join the clusters).
-    floor_tolerance : a voxel within this distance of the floor plane is floor, unless
-        a non-floor voxel stands on it (within 2.5 voxels above, in its own column: the
-        foot of a machine or a fence).
+    floor_tolerance : a point within this distance of the floor plane (or below it) is
+        floor, unless it stands at the foot of a standing surface (see ``foot_sigmas``).
+    floor_noise_sigmas : the floor's noise, in standard deviations of the floor points'
+        distances to the plane (1.4826 MAD): a point higher above the plane is above the
+        noise (at most ``floor_tolerance``).
+    foot_sigmas : a point near the floor is a standing surface's foot, and kept, when a
+        point above the noise in the column of a voxel standing on the floor lies within
+        this many standard deviations of it horizontally (at least 2 mm).
     floor_z : the floor height, m, when known; None finds it by RANSAC.
     floor_max_tilt_deg : the largest angle between the floor's normal and the cell's z.
     ransac_iterations, seed : of the plane search (deterministic for a seed).
@@ -57,7 +65,20 @@ class ScanOptions:
         the tool's) at the scan configuration are removed.
     gap : voxels closer than this belong to one object (single linkage, exact; at least
         3.5 voxels).
-    min_object_voxels : smaller clusters are gathered into the ``clutter`` object.
+    min_object_voxels : smaller clusters are gathered into the ``clutter`` object, but
+        for those that are thin sheets on the floor (their top within twice the floor
+        tolerance: floor) and those of fewer than ``clutter_min_voxels`` voxels or
+        ``clutter_min_points`` points (scattered noise: outliers).
+    walls : find the vertical planes (walls, fences, panels) before the machines
+        (:mod:`cloudtraj.scan.planes`), each its own object.
+    plane_tolerance : a voxel within this distance of a plane is on it.
+    plane_min_length, plane_min_height : the least extent along and up a wall face.
+    plane_max_thickness : faces closer than this, parallel and overlapping, are one wall.
+    plane_max_tilt_deg : the largest angle between a wall face's normal and the horizontal.
+    plane_gap : a wall face is connected on a grid of this edge.
+    plane_iterations : RANSAC tries per plane.
+    wall_min_height : a wall object this high above the floor is ``wall_<k>``, a lower one
+        ``fence_<k>``.
     """
 
     voxel: float = 0.015
@@ -72,9 +93,26 @@ class ScanOptions:
     robot_padding: float = 0.05
     gap: float = 0.15
     min_object_voxels: int = 30
+    floor_noise_sigmas: float = 4.0
+    foot_sigmas: float = 6.0
+    clutter_min_voxels: int = 3
+    clutter_min_points: int = 10
+    walls: bool = True
+    plane_tolerance: float = 0.01
+    plane_min_length: float = 2.0
+    plane_min_height: float = 1.5
+    plane_max_thickness: float = 0.3
+    plane_max_tilt_deg: float = 15.0
+    plane_gap: float = 0.1
+    plane_iterations: int = 200
+    wall_min_height: float = 2.5
 
     def __post_init__(self) -> None:
-        for name in ("voxel", "floor_tolerance", "gap", "outlier_std"):
+        for name in (
+            "voxel", "floor_tolerance", "gap", "outlier_std", "floor_noise_sigmas",
+            "foot_sigmas", "plane_tolerance", "plane_min_length", "plane_min_height",
+            "plane_max_thickness", "plane_max_tilt_deg", "plane_gap", "wall_min_height",
+        ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError("must be a positive finite number", field=name, value=v)
@@ -89,7 +127,10 @@ class ScanOptions:
             )
         if self.floor_z is not None and not math.isfinite(self.floor_z):
             raise InputError("must be a finite height, m", field="floor_z", value=self.floor_z)
-        for name, lo in (("outlier_neighbours", 1), ("ransac_iterations", 1)):
+        for name, lo in (
+            ("outlier_neighbours", 1), ("ransac_iterations", 1), ("plane_iterations", 1),
+            ("clutter_min_voxels", 1), ("clutter_min_points", 1),
+        ):  # fmt: skip
             if int(getattr(self, name)) < lo:
                 raise InputError(f"must be >= {lo}", field=name, value=getattr(self, name))
 
@@ -98,10 +139,13 @@ class ScanOptions:
 class ScanObject:
     """One object found in the scan.
 
-    name : str — ``M1``, ``M2``, ... by size (most voxels first), or ``clutter``.
+    name : str — ``M1``, ``M2``, ... by size (most voxels first), ``wall_<k>`` or
+        ``fence_<k>`` (see :mod:`cloudtraj.scan.planes`), or ``clutter``.
     voxels : (k,) int64 — indices into the grid's voxels.
-    lo, hi : (3,) float, m — bounding box of its voxels' centroids (the scanned surface).
-    n_points : int — scan points in its voxels.
+    lo, hi : (3,) float, m — bounding box of its voxels' centroids (the scanned surface;
+        of a voxel near the floor, the centroid of its points that are not floor).
+    n_points : int — its scan points (those of its voxels that are not floor).
+    parts : of ``clutter``, each small cluster's (lo (3,), hi (3,), points).
     """
 
     name: str
@@ -109,6 +153,61 @@ class ScanObject:
     lo: F64
     hi: F64
     n_points: int
+    parts: tuple[tuple[F64, F64, int], ...] = ()
+
+    @property
+    def is_wall(self) -> bool:
+        """A wall or fence found as a vertical plane."""
+        return self.name.startswith(("wall_", "fence_")) and self.name.split("_")[-1].isdigit()
+
+
+#: a second pass over the scan: the points of some voxels (sorted indices into the grid)
+#: as (points (m, 3) m, their voxels (m,)); see :func:`cloudtraj.scan.read.read_points_in`
+PointSource = Callable[[NDArray[np.int64]], tuple[F64, NDArray[np.int64]]]
+
+#: the layer above the floor's noise whose points mark the feet of standing surfaces, m
+_ANCHOR_LAYER = 0.05
+#: the least noise taken (a noise-free scan), m, and the least foot radius, m
+_MIN_NOISE = 2e-4
+_MIN_FOOT_RADIUS = 0.002
+
+
+@dataclass(frozen=True)
+class FloorPoints:
+    """The floor decided point by point in the voxels near the floor plane.
+
+    plane : (4,) float — the floor ``n . x + d = 0``, refitted on the points near it.
+    sigma : m — the scan's noise: 1.4826 MAD of those points' distances to the plane.
+    tolerance : m — a point within it above the plane, or below the plane, may be floor.
+    above : m — a point higher than this above the plane is above the floor's noise.
+    radius : m — a point is at a foot when an anchor lies within this, horizontally.
+    voxels : (k,) int64, sorted — the grid voxels whose points were decided one by one.
+    anchors : (a, 2) float, m — x, y of the anchors: points above the noise (by up to
+        5 cm) in the columns of the voxels standing on the floor (walls apart).
+    """
+
+    plane: F64
+    sigma: float
+    tolerance: float
+    above: float
+    radius: float
+    voxels: NDArray[np.int64]
+    anchors: F64
+
+    def is_floor(self, points: F64) -> NDArray[np.bool_]:
+        """(N,) whether each of ``points`` (N, 3), m, in the voxels decided, is floor:
+        within the tolerance above the plane (or below it) and not at a foot (an anchor
+        within ``radius`` horizontally, the point no lower than the noise below)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        d = pts @ self.plane[:3] + self.plane[3]
+        out = d <= self.tolerance
+        cand = np.flatnonzero(out & (d >= -self.above))
+        if len(self.anchors) and len(cand):
+            from scipy.spatial import cKDTree
+
+            dist, _ = cKDTree(self.anchors).query(pts[cand, :2], distance_upper_bound=self.radius)
+            out[cand[dist <= self.radius]] = False
+        return out
 
 
 @dataclass(frozen=True)
@@ -132,6 +231,9 @@ class Segmentation:
     objects : list of ScanObject, the ``clutter`` object last when there is one.
     floor : (4,) float — the floor plane ``n . x + d = 0`` (unit normal up).
     steps : list of Step, in order.
+    floor_points : the per-point floor rule of the voxels near the floor (a voxel of
+        floor and object points carries its object's label; :meth:`fate` applies the rule).
+    counts : (V,) int64 — per voxel, its points that are not floor.
     """
 
     grid: VoxelGrid
@@ -139,6 +241,8 @@ class Segmentation:
     objects: list[ScanObject]
     floor: F64
     steps: list[Step] = field(default_factory=list)
+    floor_points: FloorPoints | None = None
+    counts: NDArray[np.int64] | None = None
 
     def removed(self, kind: int) -> NDArray[np.int64]:
         """Indices of the voxels of one removed kind (FLOOR, ROBOT, OUTLIER)."""
@@ -146,9 +250,17 @@ class Segmentation:
 
     def fate(self, points: F64) -> NDArray[np.int64]:
         """(N,) int64 — the label of the voxel of each of ``points`` (N, 3), m, cell frame;
-        -9 where the point falls in no scanned voxel."""
-        i = self.grid.index_of(points)
-        return np.where(i >= 0, self.labels[np.maximum(i, 0)], -9)
+        -9 where the point falls in no scanned voxel. A point of a voxel near the floor
+        is :data:`FLOOR` where the per-point rule says so (:class:`FloorPoints`)."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        i = self.grid.index_of(pts)
+        lab = np.where(i >= 0, self.labels[np.maximum(i, 0)], -9)
+        fp = self.floor_points
+        if fp is not None and len(fp.voxels):
+            at = np.minimum(np.searchsorted(fp.voxels, i), len(fp.voxels) - 1)
+            sel = np.flatnonzero((i >= 0) & (fp.voxels[at] == i) & (lab >= 0))
+            lab[sel[fp.is_floor(pts[sel])]] = FLOOR
+        return lab
 
 
 def segment(
@@ -159,6 +271,7 @@ def segment(
     tool_points: F64 | None = None,
     tool_covering: float = 0.0,
     options: ScanOptions | None = None,
+    points: PointSource | None = None,
 ) -> Segmentation:
     """Segment a voxelized scan (cell frame: the robot base at the origin, z up).
 
@@ -173,6 +286,9 @@ def segment(
         Sample points of the tool's surface in the flange frame, covering its true surface
         within ``tool_covering`` m.
     options : ScanOptions
+    points : PointSource, optional
+        The points of the voxels near the floor, read again, for the floor decided point
+        by point; without it each voxel's centroid stands for its points.
 
     Raises
     ------
@@ -203,69 +319,203 @@ def segment(
     outlier |= touching == 0
     if np.median(grid.counts) >= 3:  # a dense scan: a lone point with one neighbour at most
         outlier |= (grid.counts <= 1) & (touching <= 1)
+        # or a lone point off the surface of its nearest voxels (a stray return beside a
+        # machine, which the gap would join to it)
+        lone = np.flatnonzero((grid.counts <= 1) & ~outlier)
+        if len(lone) and V > 11:
+            _, nb = tree.query(cen[lone], k=11)
+            q = cen[nb[:, 1:]]
+            mu = q.mean(axis=1)
+            lam, vec = np.linalg.eigh(np.einsum("nki,nkj->nij", q - mu[:, None], q - mu[:, None]))
+            off = np.abs(np.einsum("ni,ni->n", cen[lone] - mu, vec[:, :, 0]))
+            spread = np.sqrt(np.maximum(lam[:, 0], 0.0) / 10.0)
+            outlier[lone[off > 3.0 * spread + 0.5 * grid.size]] = True
+    if not opt.keep_outliers:
+        labels[outlier] = OUTLIER
+
+    # 2. the floor plane (on the voxels; refitted on the points below), 3. the robot
+    plane = _floor_plane(cen[labels == -100], opt)
+    rob = np.zeros(V, dtype=bool)
+    if robot is not None:
+        rob = ((labels == -100) | outlier) & _near_robot(
+            cen, robot, q_scan, tool_points, tool_covering, opt.robot_padding
+        )
+        rob_out = rob & (labels == OUTLIER)  # outliers near the robot stay outliers
+        rob &= labels == -100
+        labels[rob] = ROBOT
+        rob |= rob_out
+
+    # 4. the walls: vertical planes among the standing voxels (none of whose points can lie
+    # within the floor tolerance)
+    centres = grid.centres()
+    h = 0.5 * grid.size * float(np.abs(plane[:3]).sum())  # a voxel's half-reach along n
+    dcen = centres @ plane[:3] + plane[3]
+    low = (labels == -100) & (dcen - h <= opt.floor_tolerance)
+    standing = np.flatnonzero((labels == -100) & ~low)
+    walls = find_walls(cen[standing], opt, grid.size) if opt.walls else []
+    wall_of = np.full(V, -1, dtype=np.int64)
+    for k, w in enumerate(walls):
+        wall_of[standing[w.voxels]] = k
+
+    # 5. the floor, point by point in the low voxels (and the low outliers, which a point
+    # at the foot of a standing surface takes back)
+    low_out = (labels == OUTLIER) & ~rob & (dcen - h <= opt.floor_tolerance)
+    fp, n_floor, kept_cen, at_foot = _floor_points(
+        grid, cen, plane, labels, low | low_out, wall_of, dcen, h, opt, points
+    )
+    back = low_out & at_foot
+    labels[back] = -100
+    outlier &= ~back
+    low = low | back
+    n_floor[low_out & ~back] = 0
+    plane = fp.plane
+    floor = low & (n_floor >= grid.counts)
+    labels[floor] = FLOOR
+    counts = grid.counts - n_floor  # each voxel's points that are not floor
+    cen_kept = cen.copy()
+    mixed = low & ~floor & (n_floor > 0)
+    cen_kept[mixed] = kept_cen[mixed]
+    floor_why = (
+        f"within {opt.floor_tolerance:g} m of the floor plane (z = {-plane[3] / plane[2]:.4f} m "
+        f"at the origin, fitted to the points; their noise {1000 * fp.sigma:.2f} mm, 1.4826 "
+        f"MAD), decided point by point: kept where it stands within {1000 * fp.radius:.1f} mm "
+        f"of the foot of a standing surface (a point over {1000 * fp.above:.1f} mm above the "
+        "plane, the floor's noise, in the column of a voxel standing on the floor)"
+    )
+
+    # 6. each wall takes the voxels left within its slab (its top and ends, its low voxels)
+    for k, w in enumerate(walls):
+        free = np.flatnonzero(labels == -100)
+        free = free[wall_of[free] < 0]
+        wall_of[free[in_slab(w, cen_kept[free], opt.plane_tolerance, 2 * grid.size)]] = k
+    # 7. clusters
+    rest = np.flatnonzero((labels == -100) & (wall_of < 0))
+    if opt.keep_outliers:
+        rest = np.union1d(rest, np.flatnonzero(outlier & (labels == -100) & (wall_of < 0)))
+    objects, sheets, scattered = _clusters(
+        cen_kept, grid, rest, opt, labels, counts, plane, walls, wall_of
+    )
+    steps.append(
+        Step(
+            "floor",
+            int(floor.sum()) + int(sheets.sum()),
+            int(n_floor.sum()) + int(counts[sheets].sum()),
+            floor_why
+            + (
+                f"; and {int(counts[sheets].sum()):,} points of small thin sheets on it (tops "
+                f"within {2 * opt.floor_tolerance:g} m)"
+                if sheets.any()
+                else ""
+            ),
+        )
+    )
+    record(
+        "robot",
+        labels == ROBOT,
+        f"inside the robot's bodies at the scan pose + {opt.robot_padding:g} m",
+    )
     if opt.keep_outliers:
         record("outliers (kept)", outlier, "statistical outliers, kept as obstacles")
     else:
-        labels[outlier] = OUTLIER
         record(
             "outliers",
             outlier,
             f"mean distance to the {opt.outlier_neighbours} nearest voxels over mean + "
             f"{opt.outlier_std:g} sigma, no voxel touching it, or a lone scan point touching "
-            "one voxel at most in a dense scan",
+            "one voxel at most in a dense scan (but for those at the foot of a standing "
+            "surface)",
         )
+    if scattered.any():
+        steps.append(
+            Step(
+                "scattered",
+                int(scattered.sum()),
+                int(counts[scattered].sum()),
+                f"clusters of fewer than {opt.clutter_min_voxels} voxels or "
+                f"{opt.clutter_min_points} points, alone in space (scattered noise)",
+            )
+        )
+    return Segmentation(grid, labels, objects, plane, steps, fp, counts)
 
-    # 2. the floor
-    plane = _floor_plane(cen[labels == -100], opt)
-    dist = cen @ plane[:3] + plane[3]
-    near = (np.abs(dist) <= opt.floor_tolerance) & (labels == -100)
-    # a near-floor voxel under a non-floor voxel of its own column (within 2.5 voxels above
-    # it) is the foot of a standing object, not floor
-    others = np.flatnonzero(~near & (labels == -100) & (dist > 0))
-    foot = np.zeros(V, dtype=bool)
-    cand = np.flatnonzero(near)
-    if len(others) and len(cand):
-        col = (ijk[others, 0] << 22) + ijk[others, 1]
-        ucol, inv = np.unique(col, return_inverse=True)
-        lowest = np.full(len(ucol), np.inf)
-        np.minimum.at(lowest, inv, dist[others])
-        # and a near-floor voxel raised above the floor's own spread (3 robust sigma of
-        # the near-floor voxels' heights) beside such a column is a foot too: the lowest
-        # voxels of a wall that is sparsely scanned just above the floor
-        d = dist[cand]
-        raised = d > np.median(d) + 3.0 * 1.4826 * np.median(np.abs(d - np.median(d)))
+
+def _floor_points(
+    grid: VoxelGrid,
+    cen: F64,
+    plane: F64,
+    labels: NDArray[np.int64],
+    low: NDArray[np.bool_],
+    wall_of: NDArray[np.int64],
+    dcen: F64,
+    h: float,
+    opt: ScanOptions,
+    points: PointSource | None,
+) -> tuple[FloorPoints, NDArray[np.int64], F64, NDArray[np.bool_]]:
+    """The floor decided point by point in the ``low`` voxels: (the rule, each voxel's
+    floor points, each voxel's centroid of its other points, whether a voxel holds a point
+    at the foot of a standing surface)."""
+    V = len(cen)
+    tol = opt.floor_tolerance
+    layer = (labels == -100) & (wall_of < 0) & (dcen - h <= tol + _ANCHOR_LAYER)
+    read = np.flatnonzero(low | layer)
+    if points is not None:
+        P, pv = points(read)
+        w = np.ones(len(P))
+    else:  # the voxels' centroids stand for their points
+        P, pv, w = cen[read], read, grid.counts[read].astype(np.float64)
+    d = P @ plane[:3] + plane[3]
+    near = np.abs(d) <= tol
+    if near.sum() >= 3:  # refit the plane to the points near it, then their noise
+        dn = d[near]
+        s0 = 1.4826 * float(np.median(np.abs(dn - np.median(dn))))
+        sel = near & (np.abs(d - np.median(dn)) <= max(3.0 * s0, 1e-4))
+        if sel.sum() >= 3:
+            q = P[sel]
+            c = q.mean(axis=0)
+            _, _, vt = np.linalg.svd(q - c, full_matrices=False)
+            n2 = vt[2] if vt[2][2] > 0 else -vt[2]
+            plane = np.append(n2, -float(n2 @ c))
+            d = P @ plane[:3] + plane[3]
+    dn = d[np.abs(d) <= tol]
+    sigma = 1.4826 * float(np.median(np.abs(dn - np.median(dn)))) if len(dn) else 0.0
+    sigma = max(sigma, _MIN_NOISE)
+    above = min(opt.floor_noise_sigmas * sigma, tol)
+    radius = max(opt.foot_sigmas * sigma, _MIN_FOOT_RADIUS)
+    # the columns of the voxels standing on the floor (their lowest layer, walls apart)
+    ijk = _unpack(grid.keys)
+    stand = np.flatnonzero((labels == -100) & ~low & (wall_of < 0) & (dcen <= tol + _ANCHOR_LAYER))
+    cols = np.unique((ijk[stand, 0] << 22) + ijk[stand, 1])
+    rv = np.unique(pv)  # the voxels read, their column in a standing one or beside it
+    near_col = np.zeros(len(rv), dtype=bool)
+    if len(cols):
         for di in (-1, 0, 1):
             for dj in (-1, 0, 1):
-                if (di or dj) and not raised.any():
-                    continue
-                c = ((ijk[cand, 0] + di) << 22) + ijk[cand, 1] + dj
-                at = np.minimum(np.searchsorted(ucol, c), len(ucol) - 1)
-                hit = (ucol[at] == c) & (lowest[at] <= d + 2.5 * grid.size)
-                foot[cand] |= hit if not (di or dj) else hit & raised
-    floor = near & ~foot
-    labels[floor] = FLOOR
-    record(
-        "floor",
-        floor,
-        f"within {opt.floor_tolerance:g} m of the floor plane "
-        f"(z = {-plane[3] / plane[2]:.4f} m at the origin), nothing standing on it",
+                c = ((ijk[rv, 0] + di) << 22) + ijk[rv, 1] + dj
+                at = np.minimum(np.searchsorted(cols, c), len(cols) - 1)
+                near_col |= cols[at] == c
+    col_ok = np.zeros(V, dtype=bool)
+    col_ok[rv[near_col]] = True
+    in_col = col_ok[pv]
+    anchor = in_col & (d > above) & (d <= above + _ANCHOR_LAYER) & (labels[pv] == -100)
+    fp = FloorPoints(plane, sigma, tol, above, radius, np.flatnonzero(low), P[anchor, :2].copy())
+    in_low = low[pv]
+    is_floor = np.zeros(len(P), dtype=bool)
+    is_floor[in_low] = fp.is_floor(P[in_low])
+    foot = np.zeros(len(P), dtype=bool)
+    if len(fp.anchors):
+        from scipy.spatial import cKDTree
+
+        q = np.flatnonzero(in_low & (d >= -above))
+        dist, _ = cKDTree(fp.anchors).query(P[q, :2], distance_upper_bound=radius)
+        foot[q[dist <= radius]] = True
+    at_foot = np.bincount(pv[foot], minlength=V) > 0
+    n_floor = np.rint(np.bincount(pv[is_floor], weights=w[is_floor], minlength=V)).astype(np.int64)
+    keep = in_low & ~is_floor
+    wk = np.bincount(pv[keep], weights=w[keep], minlength=V)
+    kept = np.stack(
+        [np.bincount(pv[keep], weights=w[keep] * P[keep, j], minlength=V) for j in range(3)], 1
     )
-
-    # 3. the robot's own voxels
-    rob = np.zeros(V, dtype=bool)
-    if robot is not None:
-        rob = (labels == -100) & _near_robot(
-            cen, robot, q_scan, tool_points, tool_covering, opt.robot_padding
-        )
-        labels[rob] = ROBOT
-    record("robot", rob, f"inside the robot's bodies at the scan pose + {opt.robot_padding:g} m")
-
-    # 4. clusters
-    rest = np.flatnonzero(labels == -100)
-    if opt.keep_outliers:
-        rest = np.union1d(rest, np.flatnonzero(outlier & (labels == -100)))
-    objects = _clusters(cen, grid, rest, opt, labels)
-    return Segmentation(grid, labels, objects, plane, steps)
+    kept_cen = np.where(wk[:, None] > 0, kept / np.maximum(wk, 1e-300)[:, None], cen)
+    return fp, n_floor, kept_cen, at_foot
 
 
 def _floor_plane(pts: F64, opt: ScanOptions) -> F64:
@@ -466,41 +716,82 @@ def _gap_clusters(pts: F64, ijk: NDArray[np.int64], gap: float) -> NDArray[np.in
 
 
 def _clusters(
-    cen: F64, grid: VoxelGrid, idx: NDArray[np.int64], opt: ScanOptions, labels: NDArray[np.int64]
-) -> list[ScanObject]:
-    """Clusters of the voxels ``idx`` (voxels closer than ``gap`` are one object, single
-    linkage), named by size; small ones gathered into ``clutter``. Writes their labels."""
-    if len(idx) == 0:
-        return []
-    comp_raw = _gap_clusters(cen[idx], _unpack(grid.keys[idx]), opt.gap)
-    _, comp = np.unique(comp_raw, return_inverse=True)
-    ncomp = int(comp.max()) + 1
-    sizes = np.bincount(comp, minlength=ncomp)
-    # by size, most voxels first; ties by the lowest voxel key (deterministic)
-    first = np.full(ncomp, np.iinfo(np.int64).max)
-    np.minimum.at(first, comp, grid.keys[idx])
-    order = np.lexsort((first, -sizes))
-    big = [c for c in order if sizes[c] >= opt.min_object_voxels]
-    small = [c for c in order if sizes[c] < opt.min_object_voxels]
+    cen: F64,
+    grid: VoxelGrid,
+    idx: NDArray[np.int64],
+    opt: ScanOptions,
+    labels: NDArray[np.int64],
+    counts: NDArray[np.int64],
+    plane: F64,
+    walls: list[Wall],
+    wall_of: NDArray[np.int64],
+) -> tuple[list[ScanObject], NDArray[np.bool_], NDArray[np.bool_]]:
+    """The objects: clusters of the voxels ``idx`` (voxels closer than ``gap`` are one
+    object, single linkage) named ``M1``... by size, then the walls and fences, then the
+    small clusters gathered into ``clutter`` (each with its own box). Small clusters that
+    are thin sheets on the floor are floor, those of a few voxels or points alone are
+    scattered noise: returned as two masks (V,). Writes the labels."""
+    V = len(cen)
+    sheets = np.zeros(V, dtype=bool)
+    scattered = np.zeros(V, dtype=bool)
+    groups: list[tuple[str, NDArray[np.int64], tuple[tuple[F64, F64, int], ...]]] = []
+    big: list[int] = []
+    small: list[int] = []
+    comp = np.zeros(0, dtype=np.int64)
+    if len(idx):
+        comp_raw = _gap_clusters(cen[idx], _unpack(grid.keys[idx]), opt.gap)
+        _, comp = np.unique(comp_raw, return_inverse=True)
+        ncomp = int(comp.max()) + 1
+        sizes = np.bincount(comp, minlength=ncomp)
+        # by size, most voxels first; ties by the lowest voxel key (deterministic)
+        first = np.full(ncomp, np.iinfo(np.int64).max)
+        np.minimum.at(first, comp, grid.keys[idx])
+        order = np.lexsort((first, -sizes))
+        big = [int(c) for c in order if sizes[c] >= opt.min_object_voxels]
+        small = [int(c) for c in order if sizes[c] < opt.min_object_voxels]
+        groups += [(f"M{j + 1}", idx[comp == c], ()) for j, c in enumerate(big)]
+    # the walls and fences, each numbered by size
+    wl = [np.flatnonzero(wall_of == k) for k in range(len(walls))]
+    top = [float((cen[v] @ plane[:3] + plane[3]).max()) if len(v) else 0.0 for v in wl]
+    order_w = sorted(range(len(walls)), key=lambda k: (-len(wl[k]), k))
+    n_kind = {"wall": 0, "fence": 0}
+    for k in order_w:
+        kind = "wall" if top[k] >= opt.wall_min_height else "fence"
+        n_kind[kind] += 1
+        groups.append((f"{kind}_{n_kind[kind]}", wl[k], ()))
+    # the small clusters: thin sheets on the floor, scattered noise, or clutter
+    parts = []
+    for c in small:
+        vox = idx[comp == c]
+        d = cen[vox] @ plane[:3] + plane[3]
+        n_pts = int(counts[vox].sum())
+        if d.max() <= 2 * opt.floor_tolerance:
+            sheets[vox] = True
+        elif not opt.keep_outliers and (
+            len(vox) < opt.clutter_min_voxels or n_pts < opt.clutter_min_points
+        ):
+            scattered[vox] = True
+        else:
+            parts.append(vox)
+    labels[sheets] = FLOOR
+    labels[scattered] = OUTLIER
+    if parts:
+        boxes = tuple((cen[v].min(axis=0), cen[v].max(axis=0), int(counts[v].sum())) for v in parts)
+        groups.append(("clutter", np.concatenate(parts), boxes))
     objects: list[ScanObject] = []
-    members = [idx[comp == c] for c in big]
-    if small:
-        members.append(idx[np.isin(comp, small)])
-    for j, vox in enumerate(members):
-        name = f"M{j + 1}" if j < len(big) else "clutter"
+    for j, (name, vox, boxes) in enumerate(groups):
         labels[vox] = j
-        c = cen[vox]
+        pc = cen[vox]
         objects.append(
             ScanObject(
-                name,
-                np.sort(vox),
-                c.min(axis=0),
-                c.max(axis=0),
-                int(grid.counts[vox].sum()),
+                name, np.sort(vox), pc.min(axis=0), pc.max(axis=0), int(counts[vox].sum()), boxes
             )
         )
-    log.info("scan: %d objects (%d small clusters in clutter)", len(big), len(small))
-    return objects
+    log.info(
+        "scan: %d objects, %d walls (%d small clusters in clutter)",
+        len(big), len(walls), len(parts),
+    )  # fmt: skip
+    return objects, sheets, scattered
 
 
 def renamed(seg: Segmentation, names: dict[str, str], file: str | None = None) -> Segmentation:
@@ -509,6 +800,7 @@ def renamed(seg: Segmentation, names: dict[str, str], file: str | None = None) -
     Raises InputError naming ``file`` for a name that is no object, a new name given
     twice or already taken, or one that is not a valid name.
     """
+    import dataclasses
     import re
 
     have = [o.name for o in seg.objects]
@@ -530,11 +822,8 @@ def renamed(seg: Segmentation, names: dict[str, str], file: str | None = None) -
         raise InputError(
             f"two objects would be named '{printable(dup[0])}'", file=file, field=dup[0]
         )
-    objects = [
-        ScanObject(nm, o.voxels, o.lo, o.hi, o.n_points)
-        for nm, o in zip(final, seg.objects, strict=True)
-    ]
-    return Segmentation(seg.grid, seg.labels, objects, seg.floor, seg.steps)
+    objects = [dataclasses.replace(o, name=nm) for nm, o in zip(final, seg.objects, strict=True)]
+    return dataclasses.replace(seg, objects=objects)
 
 
 def kind_name(label: int) -> str:

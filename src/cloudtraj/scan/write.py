@@ -100,9 +100,10 @@ def cell_yaml(seg: Segmentation, head: CellHeader) -> str:
         "# The cell frame is the robot's base frame: the base stood at xyz "
         f"{_fmt(base_in_scan[:3])} m, rpy {_fmt(base_in_scan[3:])} deg in the scan's frame,",
         f"# scanned at q = {_fmt(q_scan_deg)} deg. Objects are named by size (M1 has the most",
-        "# scanned voxels), `clutter` gathers the small clusters; rename them here (and their",
-        "# files) or with `cloudtraj scan --names`. Each cloud holds voxel centres (edge "
-        f"{seg.grid.size:g} m):",
+        "# scanned voxels), walls and fences found as vertical planes `wall_<k>` and `fence_<k>`,",
+        "# `clutter` gathers the small clusters; rename them here (and their files), with",
+        "# `cloudtraj scan --names` or after an existing cell's machines with `--like`.",
+        f"# Each cloud holds voxel centres (edge {seg.grid.size:g} m):",
         f"# the scanned surface lies within `covering` ({cover:.4f} m) of them.",
         "# What each step took out:",
     ]
@@ -127,6 +128,11 @@ def cell_yaml(seg: Segmentation, head: CellHeader) -> str:
                 f"(size {_fmt(size)} m)"
             )
         )
+        for k, (plo, phi, pn) in enumerate(o.parts):
+            lines.append(
+                f"  #   part {k + 1}: {pn:,} points, box {_fmt(plo)} .. {_fmt(phi)} m "
+                f"(size {_fmt(phi - plo)} m)"
+            )
         lines.append(f"  - name: {_scalar(o.name)}")
         path = _scalar(f"objects/{o.name}.ply")
         lines.append(f"    geometry: [{{cloud: {{path: {path}, covering: {cover:.6f}}}}}]")
