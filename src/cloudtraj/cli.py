@@ -239,9 +239,14 @@ NoCache = Annotated[
 
 
 def _console() -> Any:
+    """The console of a command's output. When it is not a terminal (a log, a pipe), its
+    lines are not wrapped at 80 columns: tables print at their own width, unwrapped."""
     from rich.console import Console
 
-    return Console(stderr=False, highlight=False)
+    console = Console(stderr=False, highlight=False)
+    if not console.is_terminal:  # (also when COLUMNS is set: a log has no columns)
+        console = Console(stderr=False, highlight=False, width=LOG_WIDTH)
+    return console
 
 
 def _severity(v: Any) -> float:
@@ -323,13 +328,10 @@ def _cell(
 
     if no_cache:
         os.environ["CLOUDTRAJ_NO_CACHE"] = "1"  # inherited by the search's processes too
-    from rich.console import Console
-
     # feedback while a large cell loads and its collision model is built (seconds to
-    # minutes the first time; then loaded from the cache): a spinner on a terminal only
-    with Console(stderr=True).status(
-        "loading the cell and its collision model (built once, then cached)"
-    ):
+    # minutes the first time; then loaded from the cache)
+    with _progress_bar(_console()) as bar:
+        bar.add_task("loading the cell and its collision model (built once, then cached)", info="")
         c = (
             Workcell.demo()
             if path == "demo"
@@ -502,28 +504,157 @@ def _writing(arg: str, out: Path) -> Iterator[None]:
         _bad(arg, f"cannot write {out}: {exc.strerror or type(exc).__name__}", str(out))
 
 
+#: in a log (output not a terminal), a progress line at least this often, s
+LOG_PERIOD_S = 4.0
+#: the width of a log's lines (output not a terminal): wide enough that no table wraps
+LOG_WIDTH = 1000
+
+
 def _progress_bar(console: Any) -> Any:
-    """A bar with the count done, the time taken and the time left (ETA)."""
+    """What a long step is doing, as :class:`rich.progress.Progress` (``add_task``,
+    ``update``, a ``with`` block): in a terminal a bar with the count done, the time taken
+    and the time left (ETA); when the output is not a terminal (a log, a pipe) a plain line
+    at each new step and at least every :data:`LOG_PERIOD_S` s (:class:`_LogProgress`)."""
+    if not console.is_terminal:
+        return _LogProgress(console)
     from rich.progress import (
         BarColumn,
-        MofNCompleteColumn,
         Progress,
+        ProgressColumn,
+        SpinnerColumn,
         TextColumn,
         TimeElapsedColumn,
-        TimeRemainingColumn,
     )
+    from rich.text import Text
+
+    class Count(ProgressColumn):  # "3/12"; "71" while the total is unknown (never "71/?")
+        def render(self, task: Any) -> Text:
+            done = f"{task.completed:g}" if task.completed == int(task.completed) else (
+                f"{task.completed:.1f}")  # fmt: skip
+            if task.total is None:
+                return Text(done if task.completed else "")
+            return Text(f"{done}/{task.total:g}")
+
+    class Eta(ProgressColumn):  # "ETA 1 min 05 s" once the rate is known
+        def render(self, task: Any) -> Text:
+            left = task.time_remaining
+            return Text("" if task.total is None or left is None else f"ETA {_duration(left)}")
 
     return Progress(
+        SpinnerColumn(),
         TextColumn("{task.description}"),
         BarColumn(),
-        MofNCompleteColumn(),
+        Count(),
         TextColumn("{task.fields[info]}"),
         TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
+        Eta(),
         console=console,
         transient=True,
     )
+
+
+def _duration(s: float) -> str:
+    """``"42 s"``, ``"3 min 05 s"``, ``"1 h 02 min"``."""
+    s = max(0.0, s)
+    if s < 60:
+        return f"{s:.0f} s"
+    if s < 3600:
+        return f"{int(s // 60)} min {int(s % 60):02d} s"
+    return f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"
+
+
+class _LogProgress:
+    """:func:`_progress_bar` for output that is not a terminal: plain lines, no control
+    characters. A line is printed when a task's description changes, and otherwise at
+    most every :data:`LOG_PERIOD_S` s while it advances; a heartbeat thread prints one when
+    nothing was printed for that long (a long plan, a compilation: never silent for more
+    than twice the period). A step done within the period prints nothing (a bad input
+    stays one line). Each line: time since the start, the description, the count
+    done of the total and the ETA (from the rate so far) when the total is known."""
+
+    def __init__(self, console: Any) -> None:
+        import threading
+
+        self._console = console
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._tasks: dict[int, dict[str, Any]] = {}
+        self._t0 = 0.0
+        self._last = 0.0
+        self._thread = threading.Thread(target=self._beat, name="cloudtraj-progress", daemon=True)
+
+    def __enter__(self) -> _LogProgress:
+        import time
+
+        self._t0 = self._last = time.monotonic()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+
+    def add_task(self, description: str, total: float | None = None, **fields: Any) -> int:
+        import time
+
+        k = len(self._tasks)
+        now = time.monotonic()
+        with self._lock:
+            self._tasks[k] = {"description": description, "total": total, "completed": 0.0,
+                              "info": fields.get("info", ""), "t0": now}  # fmt: skip
+        return k  # printed when it changes or lasts (an answer at once prints no line)
+
+    def update(self, task: int, **kw: Any) -> None:
+        import time
+
+        with self._lock:
+            t = self._tasks[task]
+            new = "description" in kw and kw["description"] != t["description"]
+            t.update({k: v for k, v in kw.items() if k in t and k != "t0"})
+            due = time.monotonic() - self._last >= LOG_PERIOD_S
+        if new or due:
+            self._print(task)
+
+    def _line(self, task: int) -> str:
+        import time
+
+        from rich.markup import escape
+
+        t = self._tasks[task]
+        now = time.monotonic()
+        # the description and info are rich markup, as in the bar (callers escape names)
+        parts = [escape(f"[{_duration(now - self._t0)}] ") + str(t["description"])]
+        total, done = t["total"], float(t["completed"] or 0.0)
+        if total:
+            parts.append(f"{done:g}/{total:g}" if done == int(done) else f"{done:.1f}/{total:g}")
+            took = now - t["t0"]
+            if 0 < done < total:
+                parts.append(f"ETA {_duration(took / done * (total - done))}")
+        elif done:
+            parts.append(f"{done:g} done")
+        if t["info"]:
+            parts.append(str(t["info"]))
+        return parts[0] + (": " + ", ".join(parts[1:]) if parts[1:] else "")
+
+    def _print(self, task: int) -> None:
+        import time
+
+        with self._lock:
+            line = self._line(task)
+            self._last = time.monotonic()
+        self._console.print(line, soft_wrap=True, highlight=False)
+        with contextlib.suppress(Exception):
+            self._console.file.flush()
+
+    def _beat(self) -> None:
+        import time
+
+        while not self._stop.wait(0.5):
+            with self._lock:
+                quiet = time.monotonic() - self._last >= LOG_PERIOD_S
+                last = max(self._tasks, default=None)
+            if quiet and last is not None:
+                self._print(last)
 
 
 @app.command(cls=_Command)
@@ -1671,7 +1802,8 @@ def plan_cell_cmd(
             Task(robot, *_split_leg(spec, legs, c.stations), delay_s=d)
             for spec, robot, legs, d in parsed
         ]
-        with console.status("planning every robot, then jointly"):
+        with _progress_bar(console) as bar:
+            bar.add_task("planning every robot, then jointly", info="")
             res = plan_cell(
                 c, tasks, profile=profile, alpha=alpha, seed=seed, options=opts,
                 joint_generations=joint_generations, processes=processes,
@@ -1779,7 +1911,8 @@ def cycle_cmd(
         from cloudtraj.planning.multi_cycle import plan_cell_cycle
 
         try:
-            with console.status("planning and scheduling every robot's legs"):
+            with _progress_bar(console) as bar:
+                bar.add_task("planning and scheduling every robot's legs", info="")
                 res = plan_cell_cycle(
                     c, routes, profile=profile, alpha=alpha, seed=seed, options=opts,
                     dwell_s=dwell, processes=processes,
@@ -1854,7 +1987,8 @@ def _process_cycle(
     if isinstance(jl, tuple) and len(jl) != c.robot.n_joints:
         _bad("--jmax", f"expected one number or {c.robot.n_joints} (one per joint)", jl)
     route_loads(c, stations, field="--route")  # the route's sense of the part, first
-    with console.status("planning the pick-and-place cycle: lines, then transfers"):
+    with _progress_bar(console) as bar:
+        bar.add_task("planning the pick-and-place cycle: lines, then transfers", info="")
         cyc = plan_process_cycle(
             c, stations, profile=profile, alpha=alpha, seed=seed, options=opts,
             processes=processes,
