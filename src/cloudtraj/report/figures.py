@@ -175,6 +175,29 @@ def _literal_text(func: _F) -> _F:
     return wrapper  # type: ignore[return-value]
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _power_of_ten(value: float, pos: object = None) -> str:
+    """A log axis' tick label as plain text, ``10²``: matplotlib's own labels are mathtext
+    (``$\\mathdefault{10^{2}}$``), which the figures turn off so that user names print
+    literally; a value between the powers of ten gets no label."""
+    if not (np.isfinite(value) and value > 0):
+        return ""
+    e = np.log10(value)
+    if abs(e - round(e)) > 1e-9:
+        return ""
+    return "10" + str(int(round(e))).translate(_SUPERSCRIPT)
+
+
+def _log_ticks(axis: Any) -> None:
+    """Plain-text labels (:func:`_power_of_ten`) on a log ``axis``; minor ticks unlabelled."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    axis.set_major_formatter(FuncFormatter(_power_of_ten))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def _new_figure(width: float, height: float) -> Figure:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -544,7 +567,12 @@ def pareto_front(
     nd = union[non_dominated(union)]
     fig = _new_figure(7.0, 5.0)
     ax = fig.add_subplot()
-    ax.scatter(pts[:, 0], pts[:, 1], s=12, c="0.6", label=f"candidates ({pts.shape[0]})")
+    # the candidates as rings over everything: where one is on the front (NSGA-II's own
+    # front is all non-dominated), its ring shows around the front's dot, not under it
+    ax.scatter(
+        pts[:, 0], pts[:, 1], s=42, facecolors="none", edgecolors="0.3", linewidths=0.9,
+        zorder=5, label=f"candidates ({pts.shape[0]})",
+    )  # fmt: skip
     ax.step(
         nd[:, 0],
         nd[:, 1],
@@ -553,7 +581,7 @@ def pareto_front(
         lw=1.5,
         label=f"non-dominated ({nd.shape[0]}, of candidates and marked plans)",
     )
-    ax.scatter(nd[:, 0], nd[:, 1], s=18, c="C0", zorder=3)
+    ax.scatter(nd[:, 0], nd[:, 1], s=14, c="C0", zorder=3)
     for k, (label, tm, jk) in enumerate(marks):
         ax.scatter(
             [tm],
@@ -563,7 +591,7 @@ def pareto_front(
             c=f"C{(k + 1) % 10}",
             edgecolors="k",
             linewidths=0.6,
-            zorder=4,
+            zorder=6,
         )
         ax.annotate(
             label,
@@ -577,6 +605,7 @@ def pareto_front(
     yall = np.concatenate([pts[:, 1], np.array([m[2] for m in marks])])
     if np.all(yall > 0) and yall.max() / yall.min() > 100.0:
         ax.set_yscale("log")
+        _log_ticks(ax.yaxis)
     ax.set_xlabel("execution time [s]")
     ax.set_ylabel("jerk integral [rad²/s⁵]")
     ax.grid(True, alpha=0.3, which="both")
@@ -594,6 +623,7 @@ def gantt(
     end_s: float,
     *,
     title: str | None = None,
+    robots: Sequence[str] | None = None,
 ) -> None:
     """A Gantt chart of a multi-robot cycle, one lane per robot, written as PNG.
 
@@ -605,10 +635,14 @@ def gantt(
         reason) or ``"hold"`` (light: at the last station to the end); times in s.
     end_s : float, s — the cycle time (a dashed line).
     title : str, optional
+    robots : the lanes from the top, optional: the cell's robots in its order, so that
+        every chart of a cell shows them alike (default: the rows' robots by name)
     """
     path = _check_path(path)
     title = _check_title(title)
-    robots = list(dict.fromkeys(r for r, *_ in rows))
+    named = list(dict.fromkeys(r for r, *_ in rows))
+    lanes = list(robots) if robots is not None else sorted(named)
+    robots = lanes + [r for r in named if r not in lanes]
     if not robots:
         raise InputError("rows must hold at least one (robot, kind, label, t0, t1)", field="rows")
     for i, row in enumerate(rows):

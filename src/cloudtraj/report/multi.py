@@ -294,7 +294,10 @@ def write_cell_outputs(
     if figures:
         from cloudtraj.report.figures import gantt
 
-        gantt(folder / "gantt.png", cyc.gantt(), cyc.cycle_time_s, title=f"{cell.name}")
+        gantt(
+            folder / "gantt.png", cyc.gantt(), cyc.cycle_time_s, title=f"{cell.name}",
+            robots=cell.robot_names,
+        )  # fmt: skip
         files["Gantt chart of the cycle"] = "gantt.png"
         _viewer(folder / "viewer.html", cell, cyc)
         files["3-D viewer of every robot"] = "viewer.html"
