@@ -33,7 +33,8 @@ How
   points per piece and the result is then checked at the exact peaks and, if a peak
   exceeds its limit, stretched uniformly in time (velocity, acceleration and jerk scale
   by 1/λ, 1/λ², 1/λ³) until every exact peak holds. Its starts: the heuristic
-  (mean-speed velocities, or the C⁴ quintic B-spline), and the α = 1 answer.
+  (mean-speed velocities, or the C⁴ quintic B-spline), the α = 1 answer, and (with
+  ``knots > 1``) the answer of the same solve with one piece per interval, solved first.
 * **Never worse than what it knows**: the answer is the best, by the requested
   objective, of the solve and every feasible candidate it has: the α = 1 answer, the
   one-piece Hermite solve (when ``knots > 1``) and double-S rest to rest on every
@@ -234,7 +235,7 @@ def _make_feasible(
         return traj, 1.0
     if only_up and worst <= 1.0:
         return traj, 1.0
-    lam = s
+    lam = s * (1.0 + 8e-12)  # the peaks of the scaled trajectory move by ulps
     for _ in range(60):
         out = time_scaled(traj, lam)
         if _peak_ratio(out, lim)[0] <= 1.0:
@@ -525,6 +526,14 @@ def _validate(
     return q, np.stack(lims), a
 
 
+#: SLSQP's default iteration limit of each Hermite solve (α < 1 or a fixed duration).
+#: The solve with ``knots`` pieces starts from the one-piece solve's answer too, so few
+#: iterations suffice: on 16 random 6-joint paths of 5 waypoints, 50 iterations against
+#: 200 (and no such start) give objectives within 0.02 % (median; at most 0.1 %) at
+#: α = 0.999 and equal ones at α = 0.9 and 0.5, for about half the compute.
+_MAX_ITER = 50
+
+
 def _default_knots(m: int, alpha: float) -> int:
     """Pieces per interval when not given: 2.
 
@@ -590,8 +599,8 @@ def retime(
     tol : float
         SLSQP ``ftol`` (objective normalised by its warm-start value).
     max_iter : int, optional
-        SLSQP iteration limit of the Hermite solve; default 200 (30 for the Hermite
-        fallback at α = 1 without ruckig).
+        SLSQP iteration limit of each Hermite solve; default :data:`_MAX_ITER` (30 for
+        the Hermite fallback at α = 1 without ruckig).
 
     Returns
     -------
@@ -651,7 +660,7 @@ def retime(
     if not (isinstance(samples, int | np.integer) and samples >= 3):
         raise InputError("samples must be an integer >= 3", field="samples", value=samples)
     if max_iter is None:
-        max_iter = 30 if a == 1.0 and duration is None else 200
+        max_iter = 30 if a == 1.0 and duration is None else _MAX_ITER
     if not (isinstance(max_iter, int | np.integer) and max_iter >= 1):
         raise InputError("max_iter must be a positive integer", field="max_iter", value=max_iter)
     if not (float(tol) > 0.0):
@@ -776,10 +785,13 @@ def _solve(
             return chain
         return _hermite_cand(q, lim, 1.0, P, samples, None, w_user, max_iter, tol, t_seg, None)
     fast = _solve(q, lim, 1.0, P, samples, None, None, 30, tol, t_seg, robot, checks)
-    cands = [_hermite_cand(q, lim, a, P, samples, D, w_user, max_iter, tol, t_seg, fast)]
-    if P > 1:
+    if P > 1:  # one quintic per interval first (few variables), then P from it too
         one = _hermite_cand(q, lim, a, 1, samples, D, w_user, max_iter, tol, t_seg, fast)
-        cands.append(replace(one, name="1-piece"))
+        one = replace(one, name="1-piece")
+        main = _hermite_cand(q, lim, a, P, samples, D, w_user, max_iter, tol, t_seg, fast, (one,))
+        cands = [main, one]
+    else:
+        cands = [_hermite_cand(q, lim, a, P, samples, D, w_user, max_iter, tol, t_seg, fast)]
     cands.append(replace(fast, name="alpha=1"))
     cands.append(_stops_cand(q, lim))
     if checks:
@@ -875,14 +887,14 @@ def _stops_cand(q: FloatArray, lim: FloatArray) -> _Cand:
     t0 = 0.0
     wt = [0.0]
     for i in range(m - 1):
-        seg, _ = _make_feasible(rest_to_rest(q[i], q[i + 1], lim[0], lim[1], lim[2]), lim, True)
+        seg = rest_to_rest(q[i], q[i + 1], lim[0], lim[1], lim[2])
         b = seg.breaks + t0
         br.append(b[:-1] if i < m - 2 else b)
         cs.append(seg.coeffs)
         t0 = float(b[-1])
         wt.append(t0)
     traj = PiecewisePolynomial._from_arrays(np.concatenate(br), np.concatenate(cs))
-    # Shifted breaks move the exact peaks by an ulp: check the whole chain once more.
+    # Exact to an ulp (also where the shifted breaks move a peak): checked whole.
     traj, lam = _make_feasible(traj, lim, True)
     wt = [t * lam for t in wt]
     z = np.zeros((m, n))
@@ -980,10 +992,10 @@ def _more_starts(
 _N_DIRECTIONS = 2
 
 #: The step floor (fraction of the limits) of the α = 1 search's first pass over its
-#: starts; the shortest is then searched on to :data:`~._retime_chain.TOL`. On 25 random
-#: 6-joint paths the totals are within 0.04 % of searching every start to TOL, for 56 %
-#: of the Ruckig calls.
-_COARSE = 3e-2
+#: starts; the shortest is then searched on to :data:`~._retime_chain.TOL`. On 24 random
+#: 6-joint paths and Yu's Task 4, 1e-1 against 3e-2: totals within 0.05 %, Yu 7.690 s
+#: against 7.693 s, for 74 % of the Ruckig calls (5 waypoints: 1,557 against 2,092).
+_COARSE = 1e-1
 
 
 def _chain_cand(
@@ -1084,16 +1096,20 @@ def _hermite_cand(
     tol: float,
     t_seg: FloatArray,
     fast: _Cand | None,
+    more: tuple[_Cand, ...] = (),
 ) -> _Cand:
-    """SLSQP on the piecewise quintic Hermite problem from the best of its starts."""
+    """SLSQP on the piecewise quintic Hermite problem from the best of its starts: the
+    heuristics (mean speeds, the B-spline; not when ``more`` is given), ``fast`` and
+    ``more`` (the waypoint states and intervals of other answers)."""
     m, n = q.shape
     prob = _Hermite(q, lim, P, samples, a)
     starts: list[tuple[str, FloatArray, FloatArray | None]] = []
-    for T0 in [w_user] if w_user is not None else [t_seg]:
+    if not more:  # the heuristics (else the solve the ``more`` came from had them)
+        T0 = w_user if w_user is not None else t_seg
         starts.append(("mean-speed", T0, _mean_speed_start(q, lim, T0)))
         starts.append(("bspline", T0, None))
-    if fast is not None:
-        starts.append(("alpha=1", np.diff(fast.wt), np.stack([q, fast.vel, fast.acc], -1)))
+    for c in (fast, *more) if fast is not None else more:
+        starts.append((c.name, np.diff(c.wt), np.stack([q, c.vel, c.acc], -1)))
     best = None
     for _, T0, wst in starts:
         z0 = _start_vector(prob, q, T0, wst)
