@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cloudtraj import _interrupt
 from cloudtraj.batch.jobs import Job, Leg, option_items, sha256_hex
 from cloudtraj.batch.result import JobResult, LegOutcome, assemble
 from cloudtraj.batch.spec import cell_ref, expand_jobs
@@ -498,7 +499,14 @@ def last_run() -> dict[str, int]:
 @contextlib.contextmanager
 def local_client(workers: int | None = None, *, scheduler: str | None = None) -> Iterator[Client]:
     """A Dask client: on ``scheduler`` if given, else on a new local cluster of ``workers``
-    single-threaded worker processes (default: one per CPU). Closed on exit."""
+    single-threaded worker processes (default: one per CPU). Closed on exit.
+
+    The local workers are this process's children as the forked ones of a plan are
+    (:func:`cloudtraj._interrupt.child_started`): they die with it, leave Ctrl-C to it and
+    hold none of the caller's pipes. When the block ends on a signal that the CLI handles
+    (the process ends next), the workers are killed instead of closed: a worker inside a
+    compiled planning call answers the close only when the call returns (0.9-2.8 s
+    measured), and the command must end within 2 s."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -509,16 +517,42 @@ def local_client(workers: int | None = None, *, scheduler: str | None = None) ->
     # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which also turns off
     # glibc's adaptive mmap threshold: every array above 128 kB is then mapped and unmapped
     # anew, and planning runs 18 % slower (measured). Unset it for our workers.
-    with (
-        dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}),
-        LocalCluster(  # type: ignore[no-untyped-call]
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            # no "Worker process still alive ... killing" on a clean close: errors only
-            silence_logs=logging.ERROR,
-        ) as cluster,
-        Client(cluster) as client,  # type: ignore[no-untyped-call]
-    ):
-        yield client
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(
+            dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None})
+        )
+        cluster = stack.enter_context(
+            LocalCluster(  # type: ignore[no-untyped-call]
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                # no "Worker process still alive ... killing" on a clean close: errors only
+                silence_logs=logging.ERROR,
+            )
+        )
+        client = stack.enter_context(Client(cluster))  # type: ignore[no-untyped-call]
+        client.run(_worker_started, os.getpid())
+        try:
+            yield client
+        finally:
+            if _interrupt.pending() is not None:
+                _kill_workers(cluster)
+                stack.pop_all()  # the process ends at once: nothing to close gracefully
+
+
+def _worker_started(parent: int) -> None:
+    """Run on each local worker: :func:`cloudtraj._interrupt.child_started`."""
+    _interrupt.child_started(parent)
+
+
+def _kill_workers(cluster: object) -> None:
+    """SIGKILL the worker processes of a local cluster (their tasks are cancelled and they
+    hold no file of the batch's: the jobs' files are written by this process)."""
+    import signal
+
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
+        if pid:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
