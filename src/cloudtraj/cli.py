@@ -482,6 +482,14 @@ def _check_out_dir(out: Path, arg: str = "--out", given: Path | None = None) -> 
         _bad(arg, f"cannot make the folder: {q} is a file", shown)
     if not os.access(q, os.W_OK | os.X_OK):
         _bad(arg, f"cannot write in {q}", shown)
+    if q != p.absolute():  # the folder is to be made: try it (a file system such as /proc
+        # refuses whatever the permissions say), with a folder of our own, removed at once
+        import tempfile
+
+        try:
+            os.rmdir(tempfile.mkdtemp(prefix=".cloudtraj-probe-", dir=q))
+        except OSError as exc:
+            _bad(arg, f"cannot make a folder in {q}: {exc.strerror or exc}", shown)
 
 
 def _check_out_file(out: Path, arg: str = "--out") -> None:

@@ -80,6 +80,13 @@ class Case:
     # a cache forgery (tests/_forgeries.py): applied to the demo cell's cache file, which
     # the run then finds in its cache folder (the result must be that of a sound file)
     cache_edit: Any = None
+    # files put in the collision cache folder before the run (name -> bytes, or a _Link):
+    # each must still be there, unchanged, afterwards, and named in the run's warning
+    cache_folder: dict[str, Any] | None = None
+
+
+class _Link(str):
+    """A symbolic link to be made (its target) where a case's file would be written."""
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -634,6 +641,37 @@ def cli_cases(rng: random.Random) -> list[Case]:
         cases.append(Case(f"export trajectory.csv {name}", ["export", "{d}/p/plan.json"], "error", files={"p/plan.json": json.dumps(good_plan), "p/trajectory.csv": csv}, names=["{d}/p/trajectory.csv"]))  # fmt: skip
     cases.append(Case("export trajectory.csv missing", ["export", "{d}/p/plan.json"], "error", files={"p/plan.json": json.dumps(good_plan)}, names=["trajectory.csv"]))  # fmt: skip
     cases.append(Case("export --format pdf", ["export", "{d}/p/plan.json", "--format", "pdf"], "error", files={"p/plan.json": json.dumps(good_plan), "p/trajectory.csv": good_csv}, names=["--format"]))  # fmt: skip
+    for cmd, args in {
+        "export": ["export", "{d}/p/plan.json", "--out", "{o}"],
+        "export csv": ["export", "{d}/p/plan.json", "--format", "csv", "--out", "{o}"],
+    }.items():
+        pj = {"p/plan.json": json.dumps(good_plan), "p/trajectory.csv": good_csv}
+        for where, o, extra in [
+            ("under /proc", "/proc/cloudtraj-x.out", {}),
+            ("a dangling symbolic link", "{d}/dl.out", {"dl.out": _Link("nowhere/x.out")}),
+            ("under /dev/null", "/dev/null/x.out", {}),
+        ]:
+            cases.append(Case(f"{cmd} --out {where}", [a.replace("{o}", o) for a in args], "error", files={**pj, **extra}, names=["--out", o]))  # fmt: skip
+    for cmd, args in {
+        "plan": ["plan", "demo", "--from", "M3", "--to", "M4", "--out", "{o}"],
+        "cell": ["cell", "demo", "--out", "{o}"],
+        "cycle": ["cycle", "twin", "--route", "R2=R2.M5,R2.M2", "--out", "{o}"],
+        "plan-cell": [
+            "plan-cell",
+            "twin",
+            "--task",
+            "R1:R1.M4-R1.M1",
+            "--task",
+            "R2:R2.M5-R2.M2",
+            "--out",
+            "{o}",
+        ],
+    }.items():
+        for where, o, extra in [
+            ("under /proc", "/proc/cloudtraj-o", {}),
+            ("a dangling symbolic link", "{d}/dl", {"dl": _Link("nowhere/dir")}),
+        ]:
+            cases.append(Case(f"{cmd} --out {where}", [a.replace("{o}", o) for a in args], "error", files=extra, names=["--out", o]))  # fmt: skip
     cases.append(Case("export --out is a folder", ["export", "{d}/p/plan.json", "--out", "{d}/p"], "error", files={"p/plan.json": json.dumps(good_plan), "p/trajectory.csv": good_csv}, names=["--out"]))  # fmt: skip
     cases.append(Case("export --out under a file", ["export", "{d}/p/plan.json", "--out", "{d}/afile/x.mod"], "error", files={"p/plan.json": json.dumps(good_plan), "p/trajectory.csv": good_csv, "afile": b"x"}, names=["--out"]))  # fmt: skip
     for fmt in ("rapid", "ros", "csv"):
@@ -813,6 +851,11 @@ def _put(path: tuple[Any, ...], value: Any) -> Any:
     return edit
 
 
+def _scaled(v: Any, f: float) -> Any:
+    """Nested lists of numbers, each times ``f``."""
+    return [_scaled(x, f) for x in v] if isinstance(v, list) else v * f
+
+
 def plan_json_cases(rng: random.Random) -> list[Case]:
     """Hand edits of a real plan.json (``cloudtraj export``): each is refused, naming the
     file and the field."""
@@ -873,6 +916,35 @@ def plan_json_cases(rng: random.Random) -> list[Case]:
         ("request.alpha 7", _put(("request", "alpha"), 7), "request"),
         ("request.profile unknown", _put(("request", "profile"), "cubic"), "request"),
     ]  # fmt: skip
+    # issue 32: edits that keep the file well formed but make it disagree with itself
+    edits += [
+        ("coefficients x3 (ends off q_start)", _put(("trajectory", "coeffs"), lambda v: _scaled(v, 3.0)), "trajectory.coeffs"),
+        ("coefficients x1e308", _put(("trajectory", "coeffs"), lambda v: _scaled(v, 1e308)), "trajectory.coeffs"),
+        ("breaks x0.3 (stops short of q_goal)", _put(("trajectory", "breaks"), lambda v: _scaled(v, 0.3)), "trajectory"),
+        ("breaks from 1 s", _put(("trajectory", "breaks"), lambda v: [b + 1.0 for b in v]), "trajectory.breaks"),
+        ("request.q_goal moved 0.1 rad", _put(("request", "q_goal"), lambda v: [v[0] + 0.1, *v[1:]]), "request.q_goal"),
+        ("request.q_start moved 0.1 rad", _put(("request", "q_start"), lambda v: [v[0] - 0.1, *v[1:]]), "request.q_start"),
+        ("feasible with a listed violation", _put(("violations",), ["velocity of joint 1 exceeded at t = 1 s"]), "violations"),
+        ("interrupted, verification.feasible true", _put(("status",), "interrupted"), "feasible"),
+        ("infeasible but verified feasible", lambda r: r.update(status="infeasible", feasible=False), "verification.feasible"),
+        ("feasible with a negative clearance", _put(("min_clearance_m",), -0.01), "min_clearance_m"),
+        ("execution_time_s doubled", _put(("execution_time_s",), lambda v: 2 * v), "execution_time_s"),
+        ("segment_times_s halved", _put(("segment_times_s",), lambda v: [x / 2 for x in v]), "segment_times_s"),
+        ("segment_times_s split in two", _put(("segment_times_s",), lambda v: [v[0] / 2, v[0] / 2]), "segment_times_s"),
+        ("a via-point in a quintic", _put(("via_points_q",), [[0.1] * 6]), "via_points_q"),
+        ("a via_points_xyz point without its via-point", _put(("via_points_xyz",), [[0.1, 0.2, 0.3]]), "via_points_xyz"),
+        ("start renamed", _put(("start",), "M9"), "start"),
+        ("goal renamed", _put(("goal",), "M1"), "goal"),
+        ("cell renamed", _put(("cell",), "another cell"), "cell"),
+        ("profile copy bspline", _put(("profile",), "bspline"), "profile"),
+        ("alpha copy 0.9", _put(("alpha",), 0.9), "alpha"),
+        ("lead_point copy tcp", _put(("lead_point",), "tcp"), "lead_point"),
+        ("request with an extra key", _put(("request", "zz"), 1), "request.zz"),
+        ("verification with an extra key", _put(("verification", "zz"), 1), "verification.zz"),
+        ("trajectory with an extra key", _put(("trajectory", "zz"), 1), "trajectory.zz"),
+        ("nested 100,000 deep", lambda r: json.dumps(r)[:-1] + ', "x": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested"),
+        ("a NaN coefficient", lambda r: json.dumps(r).replace('"coeffs": [[[', '"coeffs": [[[NaN, ', 1), "NaN"),
+    ]  # fmt: skip
     cases = []
     for name, edit, where in edits:
         fmt = rng.choice(["csv", "ros", "rapid"])
@@ -892,9 +964,22 @@ def cache_cases() -> list[Case]:
     from tests._forgeries import FORGERIES
 
     kinds = [*FORGERIES, "truncated file", "garbage file"]
-    return [
+    cases = [
         Case(f"cache {k}", ["check", "demo", "{d}/traj.csv"], "valid", cache_edit=k) for k in kinds
     ]
+    # issue 32: a user's files named like the cache's models, in a folder capped at 0 MiB
+    # (every model of its own but the one just stored is evicted): all left alone, named
+    empty_npz = b"PK\x05\x06" + b"\0" * 18
+    folders = {
+        "a user's collision-*.npz (bytes)": {"collision-mine.npz": b"my data"},
+        "a user's collision-*.npz (an empty zip)": {"collision-0123.npz": empty_npz},
+        "a user's npz named like a model's hash": {"collision-" + "ab" * 20 + ".npz": _npy(np.arange(3.0))},
+        "a symbolic link named like a model": {"collision-link.npz": _Link("../outside.npz")},
+        "four foreign files": {f"collision-u{i}.npz": b"u" * (i + 1) for i in range(4)},
+    }  # fmt: skip
+    for name, files in folders.items():
+        cases.append(Case(f"cache folder: {name}", ["check", "demo", "{d}/traj.csv"], "valid", cache_folder=files))  # fmt: skip
+    return cases
 
 
 # ------------------------------------------------------------------------------ running
@@ -949,14 +1034,16 @@ def _write(d: Path, files: dict[str, Any], traj: str) -> None:
     for name, content in files.items():
         p = d / name
         p.parent.mkdir(parents=True, exist_ok=True)
-        if isinstance(content, bytes):
+        if isinstance(content, _Link):
+            p.symlink_to(str(content))
+        elif isinstance(content, bytes):
             p.write_bytes(content)
         else:
             p.write_text(content)
 
 
 def _listing(d: Path) -> dict[str, int]:
-    return {str(p.relative_to(d)): p.stat().st_mtime_ns for p in sorted(d.rglob("*"))}
+    return {str(p.relative_to(d)): p.lstat().st_mtime_ns for p in sorted(d.rglob("*"))}
 
 
 def test_generator_is_large_seeded_and_classified():
@@ -1043,9 +1130,9 @@ def _prepare(
     if case.plan_edit is not None:
         rec, csv = request.getfixturevalue("plan_record")
         rec = copy.deepcopy(rec)
-        case.plan_edit(rec)
+        text = case.plan_edit(rec)  # the record edited in place, or the file's new text
         (d / "p").mkdir()
-        (d / "p" / "plan.json").write_text(json.dumps(rec))
+        (d / "p" / "plan.json").write_text(text if isinstance(text, str) else json.dumps(rec))
         (d / "p" / "trajectory.csv").write_text(csv)
     if case.cache_edit is not None:
         import shutil
@@ -1065,6 +1152,23 @@ def _prepare(
             forge(f, key, FORGERIES[case.cache_edit])
         monkeypatch.setenv("CLOUDTRAJ_CACHE_DIR", str(cdir))
         monkeypatch.setenv("CLOUDTRAJ_NO_CACHE", "0")
+    if case.cache_folder is not None:
+        cdir = _cache_folder(d)
+        cdir.mkdir(parents=True)
+        for name, content in case.cache_folder.items():
+            if isinstance(content, _Link):
+                (cdir / name).symlink_to(str(content))
+            else:
+                (cdir / name).write_bytes(content)
+        (cdir / "../outside.npz").write_bytes(b"outside")
+        monkeypatch.setenv("CLOUDTRAJ_CACHE_DIR", str(cdir))
+        monkeypatch.setenv("CLOUDTRAJ_CACHE_MAX_MB", "0")
+        monkeypatch.setenv("CLOUDTRAJ_NO_CACHE", "0")
+
+
+def _cache_folder(d: Path) -> Path:
+    """A case's collision-cache folder (beside its folder, so that the outputs stay apart)."""
+    return d.parent / (d.name + "-cache") / "models"
 
 
 class _Hang(BaseException):
@@ -1132,6 +1236,18 @@ def test_fuzz_case(case: Case, tmp_path: Path, traj_text: str, request, monkeypa
             assert not [p for p in d.iterdir() if p.name.startswith(".")], "temporaries left"
         if case.cache_edit is not None:
             assert "ignored the collision cache file" in out, out
+            assert "OK: every limit holds" in out, out
+        if case.cache_folder is not None:
+            cdir = _cache_folder(d)
+            for name, content in case.cache_folder.items():
+                f = cdir / name
+                if isinstance(content, _Link):
+                    assert f.is_symlink() and (f.parent / content).read_bytes() == b"outside"
+                else:
+                    assert f.read_bytes() == content, f"{name} changed or removed"
+                assert name in " ".join(out.split()) or "more" in out, (name, out)
+            assert "left alone" in out, out
+            assert len(list(cdir.glob("collision-*.npz"))) == len(case.cache_folder) + 1, out
             assert "OK: every limit holds" in out, out
         STATS["failures"] -= 1
         return

@@ -614,6 +614,8 @@ class PlanResult:
                 file=file,
                 field="execution_time_s",
             )
+        _check_via_points(metrics, traj, request, file)
+        _check_copies(record, req, file)
         try:
             status = Status(str(record.get("status")))
         except ValueError:
@@ -681,6 +683,88 @@ def _piece_ends(traj: PiecewisePolynomial, nu: int) -> tuple[Array, Array]:
         pw = np.where(k >= nu, h[:, None] ** np.maximum(k - nu, 0), 0.0)
         end = (c * fac * pw[:, None, :]).sum(-1)
     return c[..., nu] * math.factorial(nu), end
+
+
+def _check_via_points(
+    metrics: PlanMetrics, traj: PiecewisePolynomial, request: PlanRequest, file: str | None
+) -> None:
+    """The via-points and segment times agree with the profile and the polynomial: as many
+    via-points as the profile has (quintic 0, quintic-via and sextic-via 1, bspline
+    ``request.n_via``), one segment more than via-points, the segments summing to the
+    duration, and each via-point on the polynomial at the end of its segment (within
+    :data:`END_TOL` rad)."""
+    from cloudtraj.planning.modes import Profile
+
+    w = np.asarray(metrics.segment_times_s, dtype=np.float64)
+    via = np.asarray(metrics.via_points_q, dtype=np.float64)
+    xyz = np.asarray(metrics.via_points_xyz, dtype=np.float64)
+    profile = Profile(request.profile)
+    want = {Profile.QUINTIC: 0, Profile.BSPLINE: request.n_via}.get(profile, 1)
+    if len(via) != want:
+        raise InputError(
+            f"holds {len(via)} via-point(s); a {profile.value} plan has {want}",
+            file=file,
+            field="via_points_q",
+        )
+    if len(xyz) != len(via):
+        raise InputError(
+            f"holds {len(xyz)} point(s) for {len(via)} via-point(s) in via_points_q",
+            file=file,
+            field="via_points_xyz",
+        )
+    if w.shape != (len(via) + 1,):
+        raise InputError(
+            f"holds {w.size} time(s) for {len(via)} via-point(s); expected {len(via) + 1}",
+            file=file,
+            field="segment_times_s",
+        )
+    total = float(traj.duration)
+    if not math.isclose(float(w.sum()), total, rel_tol=1e-9, abs_tol=1e-12):
+        raise InputError(
+            f"sum to {float(w.sum())!r} s but the polynomial lasts {total!r} s",
+            file=file,
+            field="segment_times_s",
+        )
+    if len(via):
+        q = traj.sample(np.cumsum(w)[:-1]).q
+        gap = np.abs(q - via)
+        k, j = np.unravel_index(int(np.argmax(gap)), gap.shape)
+        if gap[k, j] > END_TOL:
+            raise InputError(
+                f"via-point {k} is {via[k, j]!r} rad at joint {j + 1}, but the polynomial "
+                f"passes {float(q[k, j])!r} rad there (at t = {float(np.cumsum(w)[k]):.6g} s): "
+                f"off by {float(gap[k, j]):.6g} rad (tolerance {END_TOL:g})",
+                file=file,
+                field=f"via_points_q[{k}][{j}]",
+            )
+
+
+#: the top-level fields that repeat the request's: (field, the request's key path)
+_COPIES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("start", ("start_name",)),
+    ("goal", ("goal_name",)),
+    ("cell", ("cell",)),
+    ("profile", ("profile",)),
+    ("alpha", ("alpha",)),
+    ("lead_point", ("options", "lead")),
+)
+
+
+def _check_copies(record: Mapping[str, Any], req: Mapping[str, Any], file: str | None) -> None:
+    """The top-level fields that repeat the request (start, goal, cell, profile, alpha,
+    lead_point) say what it says: the request is what a command reads, so a hand-edited
+    copy would print one plan and export another."""
+    for name, path in _COPIES:
+        want: Any = req
+        for key in path:
+            want = want.get(key) if isinstance(want, Mapping) else None
+        got = record.get(name)
+        if got != want or type(got) is not type(want):
+            raise InputError(
+                f"says {got!r} but request.{'.'.join(path)} says {want!r}",
+                file=file,
+                field=name,
+            )
 
 
 def _check_polynomial(traj: PiecewisePolynomial, request: PlanRequest, file: str | None) -> None:
