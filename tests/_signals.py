@@ -222,9 +222,14 @@ def command_inputs(root: Path) -> None:
     import _synthetic as syn
 
     syn.write_ply(root / "scan.ply", syn.make_scan(400_000, seed=4).points)
-    plan_out = root / "plan"
+    plan_out = root / "plan"  # a feasible plan (M3 -> M4, quintic): export takes it
     if not (plan_out / "plan.json").is_file():
-        subprocess.run(plan_command(plan_out, 1), env=env(), check=True, capture_output=True)
+        cmd = _cli(
+            "plan", "demo", "--from", "M3", "--to", "M4", "--profile", "quintic",
+            "--pop-size", "8", "--generations", "3", "--no-figures", "--processes", "1",
+            "--out", str(plan_out),
+        )  # fmt: skip
+        subprocess.run(cmd, env=env(), check=True, capture_output=True)
 
 
 def command(name: str, root: Path, out: Path) -> list[str]:

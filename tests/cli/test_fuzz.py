@@ -1053,14 +1053,16 @@ def test_generator_is_large_seeded_and_classified():
     ]
     n_err = sum(c.expect == "error" for c in CASES)
     n_ok = sum(c.expect == "valid" for c in CASES)
-    assert n_err + n_ok == len(CASES) >= 600
+    assert n_err + n_ok == len(CASES) >= 1000  # 727 on f2bce0d, before issue 32
     for cmd in ("plan-cell", "cycle", "export", "check", "plan", "batch"):
         assert sum(c.args[0] == cmd for c in CASES) >= 20, cmd
     scans = [c for c in CASES if c.args[0] == "scan"]
     assert len(scans) >= 140 and sum(c.expect == "valid" for c in scans) >= 30
     assert all(c.loads for c in scans if c.expect == "valid")
     assert sum(c.cache_edit is not None for c in CASES) >= 20
-    assert sum(c.plan_edit is not None for c in CASES) >= 50
+    assert sum(c.plan_edit is not None for c in CASES) >= 80
+    assert sum(c.cache_folder is not None for c in CASES) >= 5
+    assert sum("--out" in c.names for c in CASES) >= 20
     assert len(SAMPLE) == 30
     assert n_ok >= 10  # the generator also makes mutations that are still valid
     print(f"fuzz cases: {len(CASES)} ({n_err} errors, {n_ok} valid)")
