@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from cloudtraj import _interrupt
+import cloudtraj._interrupt as _interrupt
 from cloudtraj.batch.jobs import Job, Leg, option_items, sha256_hex
 from cloudtraj.batch.result import JobResult, LegOutcome, assemble
 from cloudtraj.batch.spec import cell_ref, expand_jobs
