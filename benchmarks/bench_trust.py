@@ -40,7 +40,8 @@ bodies of two robots) at every 1 ms sample of the cell's clock, waits held. ``--
 runs longer than a second): each command of ``--commands`` (``tests/_signals.py``:
 ``plan``, ``plan-cell``, ``cycle``, ``batch`` on 2 Dask workers, ``demo --quick``, ``scan``
 of a 400,000-point synthetic scan, ``retime``, ``export``, ``check``, ``cell``) is run
-once to time it, then sent SIGINT and SIGTERM alternately at ``--moments`` moments spread
+twice (the second run timed: the first fills the caches), then sent SIGINT and SIGTERM
+alternately at ``--moments`` moments spread
 over that time, each judged as below; a command that takes under a second is named and
 not swept.
 
@@ -359,9 +360,15 @@ def commands(names: list[str], n_moments: int) -> int:
     total_sent = total_lost = 0
     for name in names:
         full = root / f"{name}_full"
-        t = time.monotonic()
-        r = subprocess.run(sg.command(name, root / "in", full), env=sg.env(), capture_output=True)
-        span = time.monotonic() - t
+        # timed on its second run: the first pays for the caches (collision models, numba's
+        # compiled kernels) that every interrupted run then finds, and would spread the
+        # moments over a span that the runs no longer last
+        for k in range(2):
+            t = time.monotonic()
+            r = subprocess.run(
+                sg.command(name, root / "in", full / str(k)), env=sg.env(), capture_output=True
+            )
+            span = time.monotonic() - t
         if r.returncode not in (0, 1):
             raise SystemExit(f"{name}: the uninterrupted run failed: {r.stderr[-500:]!r}")
         if span < 1.0:

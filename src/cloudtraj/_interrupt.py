@@ -44,6 +44,7 @@ __all__ = [
     "exit_code",
     "handling",
     "pending",
+    "stopping",
 ]
 
 #: s after the first signal at which the watchdog ends a process that still runs
@@ -91,6 +92,13 @@ def pending() -> int | None:
     """The signal received inside :func:`handling` (None: none); it stays readable after
     the block (the exit code), but checks raise inside it only."""
     return _state.signum
+
+
+def stopping() -> bool:
+    """True inside :func:`handling` once a signal was received there: the process ends
+    next (the watchdog bounds it), so what remains is to write what is finished, not to
+    wind down gracefully."""
+    return _state.active and _state.signum is not None
 
 
 def check() -> None:

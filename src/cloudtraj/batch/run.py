@@ -536,7 +536,7 @@ def local_client(workers: int | None = None, *, scheduler: str | None = None) ->
         try:
             yield client
         finally:
-            if _interrupt.pending() is not None:
+            if _interrupt.stopping():
                 _kill_workers(cluster)
                 stack.pop_all()  # the process ends at once: nothing to close gracefully
 
