@@ -41,9 +41,8 @@ runs longer than a second): each command of ``--commands`` (``tests/_signals.py`
 ``plan``, ``plan-cell``, ``cycle``, ``batch`` on 2 Dask workers, ``demo --quick``, ``scan``
 of a 400,000-point synthetic scan, ``retime``, ``export``, ``check``, ``cell``) is run
 twice (the second run timed: the first fills the caches), then sent SIGINT and SIGTERM
-alternately at ``--moments`` moments spread
-over that time, each judged as below; a command that takes under a second is named and
-not swept.
+alternately at ``--moments`` moments spread over that time, each judged as below; a
+command that takes under a second is named and not swept.
 
 ``--section interrupts`` (issue 23's targets: 0 lost of >= 40 on a quiet machine, 0 lost
 of 20 while loaded, 0 orphans): a small ``cloudtraj plan`` (``tests/_signals.py``) is
