@@ -1,16 +1,18 @@
-"""Benchmark: from a scan of the cell to a cell file (issue 29's targets).
+"""Benchmark: from a scan of the cell to a cell file (issues 29 and 38's targets).
 
 Sections (``--sections``, comma separated; default all):
 
-* ``targets``: the synthetic scan of the demo cell (tests/scan/_synthetic.py: machine
+* ``targets``: the synthetic scans of the demo cell (tests/scan/_synthetic.py: machine
   surfaces, floor, two fences, a cable tray, the robot with its gripper at a known
-  configuration, 2 mm noise, 1 % outliers; 5 M points in millimetres) through
+  configuration, 2 mm noise, 1 % outliers; 5 M points in millimetres), the demo scan and
+  the close one (a fence 5 cm behind M3, a wall 10 cm beside M1), through
   ``scan_to_cell``: per machine the number of objects it fell into, its bounding-box IoU
   against the truth and its points removed; the fraction of floor and robot points
-  removed; whether the fences and the tray are kept as objects.
+  removed; whether each fence, wall and the tray is an object of its own (targets: one
+  object, IoU >= 0.9, 0 points removed per machine; floor >= 99.5 %, robot >= 99.9 %).
 * ``scale``: ``cloudtraj scan`` on a 10 M point scan (binary PLY, mm) as a separate
-  process under ``/usr/bin/time -v`` on one core: wall time, peak memory and the time of
-  each step (targets: <= 60 s, <= 4 GiB).
+  process under ``/usr/bin/time -v`` on one core: wall time, peak memory, the time of
+  each step and the preview's size (targets: <= 30 s, <= 2 GiB, preview <= 3 MB).
 * ``open3d``: where ``open3d`` imports, its voxel down-sampling, statistical outlier
   removal, RANSAC plane and DBSCAN on the same scan beside ours, to show why cloudtraj
   does not depend on it (it is not a dependency: ``pip install open3d-cpu`` and, on
@@ -42,37 +44,63 @@ Q_DEG = np.degrees(syn.Q_SCAN)
 
 
 def section_targets(tmp: Path) -> None:
+    for close in (False, True):
+        _targets(tmp, close)
+
+
+def _targets(tmp: Path, close: bool) -> None:
     from test_scan import evaluate
 
     from cloudtraj.scan.pipeline import scan_to_cell
 
-    scan = syn.make_scan(5_000_000)
+    scan = syn.make_scan(5_000_000, close=close)
     p = tmp / "scan5m.ply"
     syn.write_ply(p, scan.points)
     t = time.perf_counter()
-    rep = scan_to_cell([p], tmp / "cell5m", scale=0.001, base=syn.BASE_IN_SCAN, q_scan_deg=Q_DEG)
+    out = tmp / ("cell5m_close" if close else "cell5m")
+    rep = scan_to_cell([p], out, scale=0.001, base=syn.BASE_IN_SCAN, q_scan_deg=Q_DEG)
     wall = time.perf_counter() - t
-    ev = evaluate(scan, rep.segmentation)
-    print(f"\n## targets: synthetic demo scan, {len(scan.points):,} points (mm), {wall:.1f} s")
+    seg = rep.segmentation
+    ev = evaluate(scan, seg)
+    what = "close (fence 5 cm behind M3, wall 10 cm beside M1)" if close else "demo"
+    print(f"\n## targets: synthetic {what} scan, {len(scan.points):,} points (mm), {wall:.1f} s")
     print("| machine | objects | IoU | points removed |")
     print("|---|---|---|---|")
     ok = True
+    objs = set()
     for name, m in ev["machines"].items():
         print(f"| {name} | {m['objects']} | {m['iou']:.3f} | {m['removed']} |")
-        ok &= m["objects"] == 1 and m["iou"] >= 0.9
+        ok &= m["objects"] == 1 and m["iou"] >= 0.9 and m["removed"] == 0
+        objs.add(m["object"])
     n_mach = int(np.sum((scan.labels >= syn.MACHINE0) & (scan.labels < syn.MACHINE0 + 4)))
     lost = sum(m["removed"] for m in ev["machines"].values())
     print(f"machine points removed: {lost} of {n_mach:,} (target 0)")
-    print(f"floor removed: {100 * ev['floor_removed']:.2f} % (target >= 99.5 %)")
-    print(f"robot removed: {100 * ev['robot_removed']:.2f} % (target >= 99.5 %)")
-    for key in ("fence_a", "fence_b", "tray"):
+    print(f"floor removed: {100 * ev['floor_removed']:.3f} % (target >= 99.5 %)")
+    print(f"robot removed: {100 * ev['robot_removed']:.3f} % (target >= 99.9 %)")
+    fp = seg.floor_points
+    if fp is not None:
+        print(f"floor noise {1000 * fp.sigma:.2f} mm, foot radius {1000 * fp.radius:.1f} mm")
+    for key in ("fence_a", "fence_b", "tray", "fence_c", "wall"):
+        if key not in ev:
+            continue
         k = ev[key]
         print(f"{key}: {100 * k['kept']:.2f} % kept, in object(s) {sorted(k['objects'])}")
-    for st in rep.segmentation.steps:
+        ok &= len(k["objects"]) == 1 and not k["objects"] & objs
+        if key != "tray":
+            ok &= all(o.startswith(("wall_", "fence_")) for o in k["objects"])
+        objs |= k["objects"]
+    for o in seg.objects:
+        print(f"object {o.name}: {o.n_points:,} points, box {o.lo.round(3)} .. {o.hi.round(3)}")
+    for st in seg.steps:
         print(f"step {st.name}: {st.points:,} points ({st.voxels:,} voxels): {st.why}")
     print("times: " + ", ".join(f"{k} {v:.1f} s" for k, v in rep.seconds.items()))
-    ok &= ev["floor_removed"] >= 0.995 and ev["robot_removed"] >= 0.995
-    print("targets (one object, IoU, floor, robot):", "met" if ok else "NOT met")
+    size = (out / "preview.html").stat().st_size / 1e6
+    print(f"preview.html: {size:.2f} MB")
+    ok &= ev["floor_removed"] >= 0.995 and ev["robot_removed"] >= 0.999
+    print(
+        "targets (one object each, IoU, 0 removed, floor, robot, walls apart):",
+        "met" if ok else "NOT met",
+    )
 
 
 def section_scale(tmp: Path, n: int) -> None:
@@ -95,7 +123,9 @@ def section_scale(tmp: Path, n: int) -> None:
     if wall:  # h:mm:ss or m:ss.ss
         secs = sum(float(x) * 60**i for i, x in enumerate(reversed(wall.group(1).split(":"))))
     gib = int(rss.group(1)) / 2**20 if rss else float("nan")
-    print(f"wall {secs:.1f} s (target <= 60 s), peak memory {gib:.2f} GiB (target <= 4 GiB)")
+    print(f"wall {secs:.1f} s (target <= 30 s), peak memory {gib:.2f} GiB (target <= 2 GiB)")
+    size = (tmp / "cell10m" / "preview.html").stat().st_size / 1e6
+    print(f"preview.html: {size:.2f} MB (target <= 3 MB)")
     for line in r.stdout.splitlines():
         if line.startswith(("time:", "read ", "  ")):
             print(line)

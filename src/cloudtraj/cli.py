@@ -2113,6 +2113,13 @@ def scan(
     names: Annotated[
         Path | None, typer.Option(help="YAML mapping renaming objects (M1: press).")
     ] = None,
+    like: Annotated[
+        Path | None,
+        typer.Option(
+            help="Cell file: name each object after its machine whose box it overlaps most "
+            "(in the robot base frame); --names applies after."
+        ),
+    ] = None,
     spacing: Annotated[
         float, typer.Option(help="The written cell's collision spacing, m [0.005, 0.5].")
     ] = 0.03,
@@ -2166,6 +2173,7 @@ def scan(
                 tool_cell=tool, q_scan_deg=_floats("--scan-q-deg", scan_q_deg, 6),
                 crop=None if box is None else np.array(box).reshape(2, 3), options=opt,
                 names_file=None if names is None else str(names), spacing=spacing,
+                like=None if like is None else str(like),
                 margin=margin, max_bytes=int(max_memory * 2**30), progress=progress,
             )  # fmt: skip
         seg = rep.segmentation
@@ -2179,6 +2187,10 @@ def scan(
                 f"  {st.name}: {st.points:,} points ({st.voxels:,} voxels): {st.why}",
                 soft_wrap=True,
             )
+        for line in rep.naming:
+            console.print(line, soft_wrap=True, markup=False)
+        for line in rep.warnings:
+            console.print(f"warning: {line}", soft_wrap=True, markup=False)
         for o in seg.objects:
             size = " x ".join(f"{x:.2f}" for x in o.hi - o.lo)
             console.print(f"  object {o.name}: {o.n_points:,} points, {size} m")

@@ -123,7 +123,9 @@ def small_seg(small_scan, demo, tmp_path_factory):
     seg = segment(
         grid, robot=demo.robot, q_scan=syn.Q_SCAN, tool_points=demo.tool.cloud.points,
         tool_covering=demo.tool.covering[0], options=ScanOptions(voxel=0.02),
-        points=lambda v: read_points_in([p], grid, v, scale=0.001, transform=T),
+        points=lambda v, plane, h: read_points_in(
+            [p], grid, v, scale=0.001, transform=T, below=(plane, h)
+        ),
     )  # fmt: skip
     return seg, p
 
@@ -267,7 +269,26 @@ def test_written_cell_loads_checks_and_asks_for_stations(tiny, tmp_path):
     html = (tmp_path / "cell" / "preview.html").read_text()
     for o in rep.segmentation.objects:
         assert f">{o.name}<" in html  # in the objects table
-    assert "floor" in html and "robot at scan pose" in html
+    from cloudtraj.scan.preview import MAX_PREVIEW_POINTS, unpack_figure
+
+    fig = unpack_figure(html)
+    traces = {d["name"]: d for d in fig["data"]}
+    assert {"floor", "robot at scan pose"} | {o.name for o in rep.segmentation.objects} <= set(
+        traces
+    )
+    drawn = sum(len(d["x"]) for d in fig["data"] if d["mode"] == "markers")
+    assert drawn <= MAX_PREVIEW_POINTS + 300 * len(traces)
+    # every point drawn is one of the trace's voxel centres (thinned, not moved: mm rounding)
+    c = rep.segmentation.grid.centres()
+    o = rep.segmentation.objects[0]
+    t = traces[o.name]
+    xyz = np.column_stack([t["x"], t["y"], t["z"]])
+    from scipy.spatial import cKDTree
+
+    assert cKDTree(c[o.voxels]).query(xyz)[0].max() <= 0.0009
+    # the legend at the top left, clear of plotly's toolbar (top right)
+    assert fig["layout"]["legend"]["x"] == 0.0 and fig["layout"]["legend"]["xanchor"] == "left"
+    assert "DecompressionStream" in html and len(html) < 3_000_000
 
 
 def test_names_file_renames_and_refuses_mistakes(tiny, tmp_path):
@@ -326,10 +347,15 @@ def test_cli_scan_writes_the_cell_and_refuses_bad_input(tiny, tmp_path):
     p = tiny
     cmd = [sys.executable, "-m", "cloudtraj.cli", "scan", str(p), "--scale", "0.001"]
     cmd += ["--base", BASE, "--scan-q-deg", ",".join(f"{v:.6f}" for v in Q_DEG)]
-    r = subprocess.run([*cmd, "--voxel", "0.04", "--out", str(tmp_path / "c")],
+    import cloudtraj
+
+    demo_file = Path(cloudtraj.__file__).parent / "workcell" / "data" / "demo_cell.yaml"
+    like = ["--like", str(demo_file)]
+    r = subprocess.run([*cmd, "--voxel", "0.04", "--out", str(tmp_path / "c"), *like],
                        capture_output=True, text=True, timeout=300)  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "object M1" in r.stdout and (tmp_path / "c" / "cell.yaml").is_file()
+    assert "named after the machines of" in r.stdout and "-> M3 (box IoU" in r.stdout
     chk = subprocess.run(
         [sys.executable, "-m", "cloudtraj.cli", "cell", str(tmp_path / "c" / "cell.yaml"),
          "--out", str(tmp_path / "cellout")], capture_output=True, text=True, timeout=300,
@@ -388,3 +414,55 @@ def test_plans_on_the_scanned_cell_are_clear_of_the_true_cell(
         assert res.feasible, (a, b, res.message)
         chk = ref.check(res.trajectory)
         assert chk.min_clearance_m >= demo.margin - 1e-6, (a, b, chk)
+
+
+def test_like_names_the_objects_after_the_cells_machines(tmp_path):
+    """--like the demo cell: the object holding each demo machine's points (the truth of
+    every point) is named after it, the others keep names of their own; the stations
+    template names the final names; --names renames after --like."""
+    import cloudtraj
+
+    scan = syn.make_scan(400_000, seed=4)
+    p = tmp_path / "s.ply"
+    syn.write_ply(p, scan.points)
+    demo_file = Path(cloudtraj.__file__).parent / "workcell" / "data" / "demo_cell.yaml"
+    kw = {"scale": 0.001, "base": syn.BASE_IN_SCAN, "q_scan_deg": Q_DEG, "options": TINY}
+    nf = tmp_path / "names.yaml"  # --names applies to the names --like gave
+    nf.write_text("M2: setter\nfence_1: back_fence\n")
+    rep = scan_to_cell([p], tmp_path / "a", like=str(demo_file), names_file=str(nf), **kw)
+    seg = rep.segmentation
+    ev = evaluate(scan, seg)
+    final = {"M1": "M1", "M2": "setter", "M3": "M3", "M4": "M4"}
+    for name, m in ev["machines"].items():
+        assert m["object"] == final[name], (name, m)  # by size: M1..M4 in another order
+    names = [o.name for o in seg.objects]
+    assert len(set(names)) == len(names) and {"back_fence", "fence_2"} <= set(names)
+    text = rep.cell_file.read_text()
+    for name in final.values():
+        assert f"#   - {{name: {name}, machine: {name}, tcp: {{xyz: [" in text
+    for name in scan.names:
+        assert sum(f"-> {name} (box IoU" in line for line in rep.naming[1:]) == 1, rep.naming
+    cell = Workcell.from_yaml(rep.cell_file)
+    assert [m.name for m in cell.machines] == names
+    with pytest.raises(InputError, match="not found"):
+        scan_to_cell([p], tmp_path / "c", like=str(tmp_path / "none.yaml"), **kw)
+    assert not (tmp_path / "c").exists()
+
+
+def test_too_few_points_and_a_scan_of_one_plane_say_so(tmp_path):
+    """Fewer than 1,000 points: one error naming the file; a scan of the floor alone: a
+    cell without machines and a stated warning (in the report and the cell file)."""
+    rng = np.random.default_rng(1)
+    few = tmp_path / "few.npy"
+    np.save(few, np.column_stack([rng.uniform(-2, 2, (999, 2)), np.zeros(999)]))
+    with pytest.raises(InputError, match=r"few.npy.*holds 999 points: too few for a cell"):
+        scan_to_cell([few], tmp_path / "out", options=TINY)
+    assert not (tmp_path / "out").exists()
+    n = 60_000
+    flat = tmp_path / "flat.npy"
+    np.save(flat, np.column_stack([rng.uniform(-3, 3, (n, 2)), rng.normal(0, 0.002, n)]))
+    rep = scan_to_cell([flat], tmp_path / "flat", options=TINY)
+    assert not [o for o in rep.segmentation.objects if o.name != "clutter"]
+    assert rep.warnings and "nothing stands on the floor" in rep.warnings[0]
+    assert "# WARNING: nothing stands on the floor" in rep.cell_file.read_text()
+    Workcell.from_yaml(rep.cell_file)  # it loads

@@ -25,20 +25,26 @@ from cloudtraj.scan.read import (
 from cloudtraj.scan.segment import ScanOptions, Segmentation, renamed, segment
 from cloudtraj.scan.write import ROBOT_FILE, CellHeader, write_scan_cell
 
-__all__ = ["ScanReport", "read_names", "scan_to_cell"]
+__all__ = ["ScanReport", "like_boxes", "like_names", "read_names", "scan_to_cell"]
 
 #: a scan spanning more than this (m, after its scale) is taken for one in millimetres
 MAX_SCAN_EXTENT_M = 200.0
+#: the fewest scan points (after the crop) a cell is made of
+MIN_SCAN_POINTS = 1000
 
 
 @dataclass(frozen=True)
 class ScanReport:
-    """What :func:`scan_to_cell` did: the cell file written, the segmentation, and the
-    wall time of each step, s."""
+    """What :func:`scan_to_cell` did: the cell file written, the segmentation, the wall
+    time of each step, s, and how the objects were named (``like``)."""
 
     cell_file: Path
     segmentation: Segmentation
     seconds: dict[str, float] = field(default_factory=dict)
+    #: how the objects were named after ``like``'s machines (one line each)
+    naming: list[str] = field(default_factory=list)
+    #: what the user should know about the cell written (e.g. that it has no objects)
+    warnings: list[str] = field(default_factory=list)
 
 
 #: the robot names ``scan`` takes as the built-in robot (as the cell loader does)
@@ -94,6 +100,90 @@ def read_names(path: str | os.PathLike[str]) -> dict[str, str]:
     return out
 
 
+def like_boxes(path: str | os.PathLike[str]) -> list[tuple[str, NDArray[np.float64]]]:
+    """The machines of an existing cell file as (name, (2, 3) bounding box, m, in its
+    robot's base frame: the frame of a scanned cell).
+
+    Raises InputError naming the file (and ``--like``) for a file that does not load, or a
+    cell without machines.
+    """
+    from cloudtraj.workcell.cell import Workcell
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("cell file not found", file=str(p), field="--like")
+    cell = Workcell.from_yaml(p)
+    inv = np.linalg.inv(cell.base)
+    out = []
+    for m in cell.machines:
+        if m.cloud is None or not len(m.cloud):
+            continue
+        q = np.asarray(m.cloud.points, dtype=np.float64) @ inv[:3, :3].T + inv[:3, 3]
+        out.append((m.name, np.stack([q.min(axis=0), q.max(axis=0)])))
+    if not out:
+        raise InputError("has no machines to name the scan's objects after", file=str(p),
+                         field="--like")  # fmt: skip
+    return out
+
+
+def _iou(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    inter = float(np.prod(np.maximum(np.minimum(a[1], b[1]) - np.maximum(a[0], b[0]), 0.0)))
+    union = float(np.prod(a[1] - a[0]) + np.prod(b[1] - b[0])) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def like_names(
+    seg: Segmentation, boxes: list[tuple[str, NDArray[np.float64]]], pad: float
+) -> tuple[dict[str, str], list[str]]:
+    """Names after an existing cell's machines (``boxes``, from :func:`like_boxes`): each
+    object but ``clutter`` takes the name of the machine whose box it overlaps most
+    (bounding-box IoU, each box grown by ``pad`` m on every side so that a flat wall has a
+    volume), one machine to one object, the largest overlap first. An object that overlaps
+    none keeps its name, or takes the next free ``M<k>`` where a machine's name took it.
+
+    Returns (old name -> new name for every object renamed, one line per object saying
+    why).
+    """
+    objs = [o for o in seg.objects if o.name != "clutter"]
+    g = np.array([-pad, pad])[:, None]
+    pairs = []
+    for i, o in enumerate(objs):
+        ob = np.stack([o.lo, o.hi]) + g
+        for j, (_, bx) in enumerate(boxes):
+            v = _iou(ob, bx + g)
+            if v > 0:
+                pairs.append((-v, i, j))
+    pairs.sort()
+    got: dict[int, tuple[int, float]] = {}
+    used: set[int] = set()
+    for v, i, j in pairs:
+        if i not in got and j not in used:
+            got[i] = (j, -v)
+            used.add(j)
+    taken = {boxes[j][0] for j, _ in got.values()}
+    final = {}
+    free = 1
+    why = []
+    for i, o in enumerate(objs):
+        if i in got:
+            j, v = got[i]
+            final[o.name] = boxes[j][0]
+            why.append(f"{o.name} -> {boxes[j][0]} (box IoU {v:.2f})")
+            continue
+        new = o.name
+        if new in taken:
+            while f"M{free}" in taken or any(f"M{free}" == p.name for p in objs[i + 1 :]):
+                free += 1
+            new = f"M{free}"
+            taken.add(new)
+        else:
+            taken.add(new)
+        if new != o.name:
+            final[o.name] = new
+        why.append(f"{o.name} -> {new} (overlaps no machine)")
+    return {k: v for k, v in final.items() if k != v}, why
+
+
 def _tool_spec(tool_cell: str | None) -> tuple[dict[str, Any], Any]:
     """(the ``tool`` mapping for the written cell file, the Tool) of a cell file, or of the
     built-in demo cell."""
@@ -130,6 +220,7 @@ def scan_to_cell(
     crop: NDArray[np.float64] | None = None,
     options: ScanOptions | None = None,
     names_file: str | None = None,
+    like: str | None = None,
     spacing: float = 0.03,
     margin: float = 0.02,
     name: str | None = None,
@@ -149,7 +240,8 @@ def scan_to_cell(
     q_scan_deg : (n,) deg, the robot's configuration during the scan (default zero)
     crop : (2, 3) m, optional, a box in the robot base frame; points outside are dropped
     options : ScanOptions (default: voxel = spacing / 2)
-    names_file : a YAML mapping renaming objects
+    names_file : a YAML mapping renaming objects (after ``like``: its keys are those names)
+    like : a cell file: each object is named after its machine whose box it overlaps most
     spacing, margin : m, the written cell's collision settings
     max_bytes : bound on the memory of the points read at once
     progress : called as ``progress(step, done, total)``
@@ -194,6 +286,7 @@ def scan_to_cell(
         )
     opt = options or ScanOptions(voxel=spacing / 2)
     names = read_names(names_file) if names_file else None
+    boxes = like_boxes(like) if like else None
     tool_raw, tool = _tool_spec(tool_cell)
     T_scan_base = pose_matrix(b[:3], b[3:])
     T = np.asarray(np.linalg.inv(T_scan_base), dtype=np.float64)  # scan -> cell (base) frame
@@ -208,6 +301,12 @@ def scan_to_cell(
     secs["read and voxelize"] = time.perf_counter() - t0
     extent = float(np.max(grid.hi - grid.lo))
     src = ", ".join(str(s) for s in scans)
+    if grid.n_points < MIN_SCAN_POINTS:
+        raise InputError(
+            f"holds {grid.n_points:,} points{' inside the crop box' if crop is not None else ''}"
+            f": too few for a cell (at least {MIN_SCAN_POINTS:,}); is it the whole scan?",
+            file=src,
+        )
     if extent > MAX_SCAN_EXTENT_M:
         far = grid.farthest
         where = ""
@@ -237,16 +336,33 @@ def scan_to_cell(
         )
     t1 = time.perf_counter()
 
-    def points(voxels: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-        return read_points_in(list(scans), grid, voxels, scale=scale, transform=T, crop=crop)
+    def points(
+        voxels: NDArray[np.int64], plane: NDArray[np.float64], h: float
+    ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        return read_points_in(
+            list(scans), grid, voxels, scale=scale, transform=T, crop=crop, below=(plane, h)
+        )
 
     seg = segment(
         grid, robot=robot, q_scan=q, tool_points=tool.cloud.points if tool.cloud is not None
         else None, tool_covering=tool.covering[0], options=opt, points=points,
     )  # fmt: skip
     secs["segment"] = time.perf_counter() - t1
+    naming: list[str] = []
+    if boxes is not None:
+        new, naming = like_names(seg, boxes, 0.5 * opt.voxel + 0.02)
+        seg = renamed(seg, new, like)
+        naming = [f"named after the machines of {printable(str(like))}:"] + naming
     if names:
         seg = renamed(seg, names, names_file)
+    warns = []
+    if not [o for o in seg.objects if o.name != "clutter"]:
+        kept = sum(o.n_points for o in seg.objects)
+        warns.append(
+            f"nothing stands on the floor: of {grid.n_points:,} points {kept:,} are in objects "
+            "(clutter at most), the rest floor, robot or outliers; the cell has no machine "
+            "(a scan of the floor alone, or of one plane?)"
+        )
     t2 = time.perf_counter()
     robot_ref: dict[str, Any] = {"model": robot_model, "base": {"xyz": [0.0, 0.0, 0.0]}}
     if robot_yaml is not None:
@@ -261,9 +377,10 @@ def scan_to_cell(
     head = CellHeader(
         name=name or default_name(scans[0]), robot_ref=robot_ref, tool=tool_raw,
         spacing=spacing, margin=margin, sources=[str(s) for s in scans], scale=scale,
-        base_in_scan=b.tolist(), q_scan_deg=qd.tolist(), robot_yaml=robot_yaml,
+        base_in_scan=b.tolist(), q_scan_deg=qd.tolist(), robot_yaml=robot_yaml, naming=naming,
+        warnings=warns,
     )  # fmt: skip
     cell_file = write_scan_cell(seg, out, head, np.concatenate(pts) if pts else None)
     secs["write"] = time.perf_counter() - t2
     secs["total"] = time.perf_counter() - t0
-    return ScanReport(cell_file, seg, secs)
+    return ScanReport(cell_file, seg, secs, naming, warns)

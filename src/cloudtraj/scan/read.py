@@ -277,12 +277,15 @@ def read_points_in(
     scale: float = 1.0,
     transform: F64 | None = None,
     crop: F64 | None = None,
+    below: tuple[F64, float] | None = None,
 ) -> tuple[F64, NDArray[np.int64]]:
     """The scan points of some voxels, read again: a second pass over files that
     :func:`read_voxels` read into ``grid`` with the same ``scale``, ``transform`` and
     ``crop`` (so that each point falls in the voxel it was counted in).
 
     voxels : (k,) int64, sorted — indices into the grid's voxels.
+    below : (plane (4,), h), optional — the voxels lie within ``h`` m above the plane
+        ``n . x + d = 0`` (or below it): points higher are passed over without a look-up.
 
     Returns (points (m, 3) float, m, cell frame; their voxels (m,) int64, indices into
     the grid), in file order.
@@ -299,6 +302,8 @@ def read_points_in(
                 pts = pts @ transform[:3, :3].T + transform[:3, 3]
             if crop is not None:
                 pts = pts[np.all((pts >= crop[0]) & (pts <= crop[1]), axis=1)]
+            if below is not None:
+                pts = pts[pts @ below[0][:3] + below[0][3] <= below[1]]
             k = grid.key_of(pts)
             at = np.minimum(np.searchsorted(want, k), len(want) - 1)
             hit = want[at] == k

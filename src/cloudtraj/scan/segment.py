@@ -161,9 +161,10 @@ class ScanObject:
         return self.name.startswith(("wall_", "fence_")) and self.name.split("_")[-1].isdigit()
 
 
-#: a second pass over the scan: the points of some voxels (sorted indices into the grid)
-#: as (points (m, 3) m, their voxels (m,)); see :func:`cloudtraj.scan.read.read_points_in`
-PointSource = Callable[[NDArray[np.int64]], tuple[F64, NDArray[np.int64]]]
+#: a second pass over the scan: the points of some voxels (sorted indices into the grid),
+#: all within ``h`` m above the plane (4,) (or below it), as (points (m, 3) m, their
+#: voxels (m,)); see :func:`cloudtraj.scan.read.read_points_in` (its ``below``)
+PointSource = Callable[[NDArray[np.int64], F64, float], tuple[F64, NDArray[np.int64]]]
 
 #: the layer above the floor's noise whose points mark the feet of standing surfaces, m
 _ANCHOR_LAYER = 0.05
@@ -458,7 +459,8 @@ def _floor_points(
     layer = (labels == -100) & (wall_of < 0) & (dcen - h <= tol + _ANCHOR_LAYER)
     read = np.flatnonzero(low | layer)
     if points is not None:
-        P, pv = points(read)
+        reach = float((dcen[read] + h).max()) + 1e-6 if len(read) else 0.0
+        P, pv = points(read, plane, reach)
         w = np.ones(len(P))
     else:  # the voxels' centroids stand for their points
         P, pv, w = cen[read], read, grid.counts[read].astype(np.float64)
@@ -484,7 +486,7 @@ def _floor_points(
     ijk = _unpack(grid.keys)
     stand = np.flatnonzero((labels == -100) & ~low & (wall_of < 0) & (dcen <= tol + _ANCHOR_LAYER))
     cols = np.unique((ijk[stand, 0] << 22) + ijk[stand, 1])
-    rv = np.unique(pv)  # the voxels read, their column in a standing one or beside it
+    rv = read  # the voxels read, their column in a standing one or beside it
     near_col = np.zeros(len(rv), dtype=bool)
     if len(cols):
         for di in (-1, 0, 1):
@@ -498,15 +500,15 @@ def _floor_points(
     anchor = in_col & (d > above) & (d <= above + _ANCHOR_LAYER) & (labels[pv] == -100)
     fp = FloorPoints(plane, sigma, tol, above, radius, np.flatnonzero(low), P[anchor, :2].copy())
     in_low = low[pv]
-    is_floor = np.zeros(len(P), dtype=bool)
-    is_floor[in_low] = fp.is_floor(P[in_low])
+    # fp.is_floor, with the foot test (the one KD-tree query) kept for the outliers
     foot = np.zeros(len(P), dtype=bool)
     if len(fp.anchors):
         from scipy.spatial import cKDTree
 
-        q = np.flatnonzero(in_low & (d >= -above))
+        q = np.flatnonzero(in_low & (d >= -above) & (d <= tol))
         dist, _ = cKDTree(fp.anchors).query(P[q, :2], distance_upper_bound=radius)
         foot[q[dist <= radius]] = True
+    is_floor = in_low & (d <= tol) & ~foot
     at_foot = np.bincount(pv[foot], minlength=V) > 0
     n_floor = np.rint(np.bincount(pv[is_floor], weights=w[is_floor], minlength=V)).astype(np.int64)
     keep = in_low & ~is_floor

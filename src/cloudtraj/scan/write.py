@@ -72,6 +72,8 @@ class CellHeader:
     q_scan_deg : (n,) deg, the robot's configuration during the scan.
     robot_yaml : the content of a robot file, written as ``robot.yaml`` in the cell folder
     (``robot_ref`` then names it: every path of a cell file stays inside its folder).
+    naming : lines saying how the objects were named (``--like``), written as comments.
+    warnings : lines written as ``# WARNING:`` comments.
     """
 
     name: str
@@ -84,6 +86,8 @@ class CellHeader:
     base_in_scan: Sequence[float]
     q_scan_deg: Sequence[float]
     robot_yaml: bytes | None = None
+    naming: Sequence[str] = ()
+    warnings: Sequence[str] = ()
 
 
 def cell_yaml(seg: Segmentation, head: CellHeader) -> str:
@@ -105,8 +109,10 @@ def cell_yaml(seg: Segmentation, head: CellHeader) -> str:
         "# `cloudtraj scan --names` or after an existing cell's machines with `--like`.",
         f"# Each cloud holds voxel centres (edge {seg.grid.size:g} m):",
         f"# the scanned surface lies within `covering` ({cover:.4f} m) of them.",
-        "# What each step took out:",
     ]
+    lines += [printable(f"# WARNING: {t}") for t in head.warnings]
+    lines += [printable(f"# {t}" if k == 0 else f"#   {t}") for k, t in enumerate(head.naming)]
+    lines += ["# What each step took out:"]
     lines += [
         printable(f"#   {s.name}: {s.points:,} points ({s.voxels:,} voxels): {s.why}")
         for s in seg.steps
@@ -137,9 +143,25 @@ def cell_yaml(seg: Segmentation, head: CellHeader) -> str:
         path = _scalar(f"objects/{o.name}.ply")
         lines.append(f"    geometry: [{{cloud: {{path: {path}, covering: {cover:.6f}}}}}]")
     lines += [
-        "# No stations yet: add the pick and place poses of the robot here, e.g.",
-        "#   - {name: M1, machine: M1, tcp: {xyz: [x, y, z], rpy_deg: [0, 180, 0]}, "
-        "approach: [0, 0, 0.05]}",
+        "# No stations yet: add the pick and place poses of the robot here, e.g. (the TCP",
+        "# 5 cm above each object's box, tool down: teach the real poses)",
+    ]
+    machines = [o for o in seg.objects if o.name != "clutter" and not o.is_wall]
+    for o in machines or seg.objects[:1]:
+        top = [float((o.lo[0] + o.hi[0]) / 2), float((o.lo[1] + o.hi[1]) / 2), float(o.hi[2])]
+        top[2] += 0.05
+        lines.append(
+            printable(
+                f"#   - {{name: {_scalar(o.name)}, machine: {_scalar(o.name)}, tcp: {{xyz: "
+                f"{_fmt(top)}, rpy_deg: [0, 180, 0]}}, approach: [0, 0, 0.05]}}"
+            )
+        )
+    if not seg.objects:
+        lines.append(
+            "#   - {name: S1, machine: M1, tcp: {xyz: [x, y, z], rpy_deg: [0, 180, 0]}, "
+            "approach: [0, 0, 0.05]}"
+        )
+    lines += [
         "stations: []",
         yaml.safe_dump(
             {"collision": {"spacing": float(spacing), "margin": float(margin)}},
