@@ -366,10 +366,18 @@ def _check_viewer(page: Any, name: str) -> None:
     )
     texts = [x for tr in data for x in tr[0]]
     hovers = [x for tr in data for x in tr[1]]
-    assert texts and all(re.search("<(?!\u200b)", x) is None for x in texts)
+    assert all(re.search("<(?!\u200b)", x) is None for x in texts)
     assert all("<" not in x for x in hovers)
     if name != "cell_viewer":
         assert any(_has_hostile(x.replace(_ZWSP, "")) for x in texts)
+    # the labels (SVG annotations): the names as written, no markup formed
+    notes = page.eval(
+        "Array.from(document.querySelectorAll('g.annotation-text-g')).map(e => e.textContent)"
+    )
+    assert notes and any(_has_hostile(x) for x in notes), notes
+    assert (
+        page.eval("document.querySelectorAll('g.annotation-text-g b, g.annotation a').length") == 0
+    )
 
 
 def _check_report(page: Any, name: str) -> None:

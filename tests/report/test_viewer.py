@@ -177,7 +177,7 @@ def test_viewer_renders_in_headless_chromium(
     write_viewer(out, **scene)
     page = open_page(out)
     rendered = page.wait_for("document.body && document.body.getAttribute('data-rendered')")
-    n_traces = len(scene["clouds"]) + len(scene["trajectories"]) + 2  # + labels, robot
+    n_traces = len(scene["clouds"]) + len(scene["trajectories"]) + 1  # + robot (labels: SVG)
     assert rendered == str(n_traces)
     n_frames = len(scene["animation"]["times"])
     assert page.eval("document.body.getAttribute('data-frames')") == str(n_frames)
@@ -275,30 +275,33 @@ def test_viewer_plan_selector_labels_and_marks(
     assert page.eval("document.body.getAttribute('data-frames')") == "10"
     title = f"document.getElementById('{DIV_ID}')._fullLayout.title.text"
     assert page.eval(title).endswith("animated: quintic α=0.75")
-    # machines labelled in 3-D, each in its cloud's colour; stations and approach marked
+    # machines labelled (SVG annotations with leader lines), each in its cloud's colour,
+    # then the stations and approach points; the marks' markers carry their names on hover
     traces = page.eval(
         f"""document.getElementById('{DIV_ID}').data.map(t => [t.name, t.mode,
-            Array.from(t.text || []), t.marker ? t.marker.color : null])"""
+            Array.from(t.text || []), t.marker ? t.marker.color : null,
+            Array.from(t.hovertext || [])])"""
     )
     by_name = {t[0]: t for t in traces}
-    assert by_name["labels"][1] == "text" and by_name["labels"][2] == ["press", "conveyor"]
-    label_colors = page.eval(
-        f"document.getElementById('{DIV_ID}').data.find(t => t.name === 'labels').textfont.color"
+    notes = page.eval(
+        f"""document.getElementById('{DIV_ID}')._fullLayout.scene.annotations.map(a =>
+            [a.text, a.font.color, a.showarrow])"""
     )
-    assert label_colors == [by_name["press"][3], by_name["conveyor"][3]]
-    assert by_name["press"][3] != by_name["conveyor"][3]
-    assert by_name["stations"][2] == ["M1", "M2"]
-    assert by_name["approach points"][2] == ["M1 approach"]
+    assert [n[0] for n in notes] == ["press", "conveyor", "M1", "M2", "M1 approach"]
+    assert [n[1] for n in notes[:2]] == [by_name["press"][3], by_name["conveyor"][3]]
+    assert by_name["press"][3] != by_name["conveyor"][3] and all(n[2] for n in notes)
+    assert by_name["stations"][4] == ["M1", "M2"]
+    assert by_name["approach points"][4] == ["M1 approach"]
     assert by_name["least clearance"][2] == ["", "clearance 31.0 mm"]
-    # the camera looks at the focus (robot base, stations) from above, from the side away
-    # from the clouds, so that the machines are behind what it must show
+    drawn = page.eval("Array.from(document.querySelectorAll('g.annotation-text-g')).length")
+    assert drawn == len(notes)
+    # the camera looks at the focus (robot base, stations) from above, from the direction
+    # every viewer looks from (+x, -y, 45 degrees up), whatever the cell
     cam = page.eval(f"document.getElementById('{DIV_ID}')._fullLayout.scene.camera")
     eye = np.array([cam["eye"][k] for k in "xyz"])
     centre = np.array([cam["center"][k] for k in "xyz"])
-    assert eye[2] > centre[2]
-    clouds_mid = np.concatenate([p for _, p, _ in scene["clouds"]]).mean(axis=0)
-    focus_mid = np.mean([[0.0, 0.0, 0.0], [1.5, -0.5, 1.6], [-0.5, 1.5, 1.2]], axis=0)
-    assert np.dot((eye - centre)[:2], (focus_mid - clouds_mid)[:2]) > 0
+    view = (eye - centre) / np.linalg.norm(eye - centre)
+    assert np.allclose(view, [0.5, -0.5, np.sqrt(0.5)], atol=1e-9), view
     # switch to the second plan: name, title, slider, robot pose and least clearance follow
     page.eval(
         f"""(() => {{ const s = document.getElementById('{PLAN_SELECT_ID}');

@@ -206,6 +206,8 @@ def comparisons(study: CaseStudy, alpha: float = 0.5) -> list[tuple[str, str]]:
 MACHINE_COLORS = ("#9e9e9e", "#c9b27c", "#8fb3c9", "#c99a9a", "#9dc49d", "#b7a3cc")
 PATH_COLORS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "#000080", "#006400")
 ROBOT_COLOR = "#ff7f0e"
+#: The robot's base (fixed, drawn with the machines): dark grey, apart from the moving arm
+BASE_COLOR = "#3d3d3d"
 TOOL_COLOR = "#b35806"
 #: One colour per robot of a multi-robot cell (the first is ROBOT_COLOR), and its tool's.
 ROBOT_COLORS = (ROBOT_COLOR, "#1b9e77", "#7570b3", "#e7298a")
@@ -350,7 +352,7 @@ def plan_figures(
         )
     static, solids = machine_scene(cell)
     if cell.link_clouds[0] is not None:
-        static.append(("robot base", cell.link_clouds[0].transform(cell.base).points, ROBOT_COLOR))
+        static.append(("robot base", cell.link_clouds[0].transform(cell.base).points, BASE_COLOR))
     marks = [("stations (planned TCP)", name, st.tcp[:3, 3]) for name, st in cell.stations.items()]
     focus = np.vstack([cell.base[:3, 3]] + [st.tcp[:3, 3] for st in cell.stations.values()])
     files["viewer"] = f"{prefix}viewer.html"

@@ -318,39 +318,165 @@ def _marks(value: Any) -> list[tuple[str, str, FloatArray]]:
     return out
 
 
-def _camera(
-    focus: FloatArray | None, scene_pts: FloatArray, lo: FloatArray, hi: FloatArray
-) -> dict[str, Any]:
-    """A camera that looks at ``focus`` (P, 3) from the side away from the scene's mass.
+#: the direction every viewer looks from (towards the scene): from +x, -y, 45 degrees up
+#: (the same for every cell, so that two cells' viewers compare at a glance)
+_VIEW = np.array([1.0, -1.0, np.sqrt(2.0)]) / 2.0
+
+
+def _camera(focus: FloatArray | None, lo: FloatArray, hi: FloatArray) -> dict[str, Any]:
+    """The initial camera: from :data:`_VIEW` (the same for every cell), looking at the
+    centroid of ``focus`` (P, 3) (robot bases, stations; else the box's centre), as close
+    as lets the whole box fit the plot (:func:`_project`), so that the scene fills it.
 
     Plotly's camera lives in the scene's normalised box (the data box scaled to the
-    aspect ratio, centred on 0): the centre is the focus centroid, the eye sits 45° up,
-    on the horizontal line from the scene centroid through the focus centroid, far
-    enough to see the whole box.
+    aspect ratio, centred on 0).
     """
-    if focus is None or focus.shape[0] == 0:
-        return {"eye": {"x": 1.4, "y": 1.4, "z": 1.0}}
     span = np.maximum(hi - lo, 1e-9)
     ratio = span / span.max()
     mid = 0.5 * (lo + hi)
+    c = np.zeros(3) if focus is None or focus.shape[0] == 0 else (
+        (focus.mean(axis=0) - mid) / span * ratio)  # fmt: skip
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                        for z in (lo[2], hi[2])])  # fmt: skip
+    up = {"x": 0.0, "y": 0.0, "z": 1.0}
+    centre = {"x": float(c[0]), "y": float(c[1]), "z": float(c[2])}
+    dist = 3.0
+    for d in np.arange(0.9, 3.0, 0.05):  # the nearest eye that shows every corner
+        eye = c + d * _VIEW
+        cam = {"eye": dict(zip("xyz", map(float, eye), strict=True)), "center": centre, "up": up}
+        xy = _project(cam, corners, lo, hi)
+        if np.all(np.abs(xy[:, 0]) < 0.5 * _PLOT_W) and np.all(np.abs(xy[:, 1]) < 0.45 * _PLOT_PX):
+            dist = float(d)
+            break
+    eye = c + dist * _VIEW
+    return {"eye": dict(zip("xyz", map(float, eye), strict=True)), "center": centre, "up": up}
 
-    def norm(p: FloatArray) -> FloatArray:
-        return (p - mid) / span * ratio
 
-    c = norm(focus.mean(axis=0))
-    away = c - norm(scene_pts.mean(axis=0))
-    away[2] = 0.0
-    if np.linalg.norm(away) < 1e-6:
-        away = np.array([1.0, 1.0, 0.0])
-    d = away / np.linalg.norm(away)
-    direction = np.array([d[0], d[1], 1.0]) / np.sqrt(2.0)
-    eye = c + 1.8 * direction
-    as_dict = {"x": float(eye[0]), "y": float(eye[1]), "z": float(eye[2])}
-    return {
-        "eye": as_dict,
-        "center": {"x": float(c[0]), "y": float(c[1]), "z": float(c[2])},
-        "up": {"x": 0.0, "y": 0.0, "z": 1.0},
-    }
+#: the labels' leader lengths tried, px, and the turns of their direction tried, degrees
+_LEADS = (45.0, 75.0, 105.0, 140.0, 180.0, 230.0, 290.0)
+_TURNS = (0.0, 25.0, -25.0, 50.0, -50.0, 80.0, -80.0, 120.0, -120.0, 180.0)
+#: the plot's drawing height and width assumed when placing labels and fitting the
+#: camera (a window of 1200 x 900 px, less the legend, title and slider), px
+_PLOT_PX = 700.0
+_PLOT_W = 950.0
+#: px per unit of a point's offset over its depth in the initial view: measured on the
+#: demo's viewer in a 1200 x 900 window (stations drawn where predicted within ~10 px)
+_FOCAL_PX = 676.0
+
+
+def _project(
+    camera: Mapping[str, Any], pts: FloatArray, lo: FloatArray, hi: FloatArray
+) -> FloatArray:
+    """Screen positions (N, 2), px, y up, of world points (N, 3) m under plotly's camera
+    (its eye, centre and up in the scene's normalised box; perspective): an estimate of
+    where the initial view draws them, for placing labels."""
+    span = np.maximum(hi - lo, 1e-9)
+    p = (pts - 0.5 * (lo + hi)) / span * (span / span.max())
+    eye = np.array([camera["eye"][k] for k in "xyz"])
+    c = np.array([camera.get("center", {}).get(k, 0.0) for k in "xyz"])
+    up = np.array([camera.get("up", {}).get(k, float(k == "z")) for k in "xyz"])
+    f = (c - eye) / np.linalg.norm(c - eye)
+    r = np.cross(f, up)
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = p - eye
+    depth = np.maximum(d @ f, 1e-6)
+    return np.stack([(d @ r) / depth, (d @ u) / depth], axis=1) * _FOCAL_PX
+
+
+def _on_triangles(verts: FloatArray, tris: NDArray[np.intp], n: int = 10) -> FloatArray:
+    """Points (T * n(n+1)/2, 3) spread over each triangle (a barycentric grid of ``n``
+    steps): where a solid is drawn, for labels to keep off."""
+    ij = [(i, j) for i in range(n) for j in range(n - i)]
+    w = np.array([[(i + 1 / 3) / n, (j + 1 / 3) / n] for i, j in ij])
+    a, b, c = verts[tris[:, 0]], verts[tris[:, 1]], verts[tris[:, 2]]
+    pts = a[:, None] + w[None, :, :1] * (b - a)[:, None] + w[None, :, 1:] * (c - a)[:, None]
+    return pts.reshape(-1, 3)
+
+
+def _obstacles(parts: Sequence[FloatArray]) -> FloatArray | None:
+    """The points labels keep off, (P, 3) m, or None."""
+    parts = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in parts if len(p)]
+    return np.concatenate(parts) if parts else None
+
+
+def _overlap(a: tuple[float, ...], b: tuple[float, ...], pad: float = 0.0) -> bool:
+    """Whether two boxes (x0, y0, x1, y1) overlap, or come closer than ``pad``."""
+    return a[0] < b[2] + pad and b[0] < a[2] + pad and a[1] < b[3] + pad and b[1] < a[3] + pad
+
+
+def _annotations(
+    labels: Sequence[tuple[str, FloatArray, str, int]],
+    camera: Mapping[str, Any],
+    lo: FloatArray,
+    hi: FloatArray,
+    avoid: Sequence[FloatArray] = (),
+    bodies: FloatArray | None = None,
+) -> list[dict[str, Any]]:
+    """Scene annotations of ``labels`` (text, anchor (3,) m, colour, font size px): each a
+    box off its anchor, joined to it by a leader line, placed so that no two boxes overlap
+    and none covers an anchor, an ``avoid`` point or a point of ``bodies`` (P, 3) m (the
+    solids and clouds, the robot at its first frame) in the initial view.
+
+    A label leaves its anchor away from the centre of all the anchors on screen (a label
+    at the centre, the robot base's, takes the widest gap between the others); the first
+    leader length and turn that keep its box clear of those placed before is taken."""
+    if not labels:
+        return []
+    anchors = np.array([a for _, a, _, _ in labels], dtype=np.float64)
+    pts = np.vstack([anchors, *[np.asarray(a, dtype=np.float64)[None] for a in avoid]])
+    scr = _project(camera, pts, lo, hi)
+    at, kept = scr[: len(labels)], scr[len(labels) :]
+    centre = at.mean(axis=0)
+    angles = np.arctan2(*(at - centre).T[::-1])
+    boxes: list[tuple[float, float, float, float]] = []
+    for x, y in at:  # every anchor stays visible: a small box around it
+        boxes.append((x - 6, y - 6, x + 6, y + 6))
+    for x, y in kept:  # the clearance's text, to the right of its point
+        boxes.append((x - 6, y - 12, x + 260, y + 12))
+    body_xy = np.zeros((0, 2)) if bodies is None else _project(camera, bodies, lo, hi)
+
+    def on_body(box: tuple[float, float, float, float]) -> bool:
+        x, y = body_xy[:, 0], body_xy[:, 1]
+        return bool(np.any((x > box[0]) & (x < box[2]) & (y > box[1]) & (y < box[3])))
+
+    out = []
+    for k, (text, anchor, color, size) in enumerate(labels):
+        w, h = 0.62 * size * len(text) + 10, size + 10
+        v = at[k] - centre
+        if np.hypot(*v) < 30:  # at the centre: the widest gap between the other labels
+            others = np.sort(np.delete(angles, k)) if len(labels) > 1 else np.array([0.0])
+            gaps = np.diff(np.append(others, others[0] + 2 * np.pi))
+            base = others[int(np.argmax(gaps))] + 0.5 * float(gaps.max())
+        else:
+            base = float(np.arctan2(v[1], v[0]))
+        best = None
+        for lead in _LEADS:
+            for turn in _TURNS:
+                a = base + np.radians(turn)
+                cx, cy = at[k] + lead * np.array([np.cos(a), np.sin(a)])
+                box = (cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
+                clear = not any(_overlap(box, b, 4.0) for b in boxes) and not on_body(box)
+                if clear or best is None:
+                    best = (box, cx - at[k][0], cy - at[k][1])
+                if clear:
+                    break
+            else:
+                continue
+            break
+        assert best is not None
+        box, dx, dy = best
+        boxes.append(box)
+        out.append(
+            {
+                "x": float(anchor[0]), "y": float(anchor[1]), "z": float(anchor[2]),
+                "text": plotly_text(text), "showarrow": True, "arrowhead": 0,
+                "arrowwidth": 1.2, "arrowcolor": color, "ax": float(dx), "ay": float(-dy),
+                "font": {"size": size, "color": color}, "bgcolor": "rgba(255,255,255,0.85)",
+                "bordercolor": color, "borderwidth": 1, "borderpad": 2,
+            }
+        )  # fmt: skip
+    return out
 
 
 def write_viewer(
@@ -403,10 +529,13 @@ def write_viewer(
         Points marked and labelled in 3-D (stations, approach points): one legend entry
         and marker symbol per group; ``xyz`` : (3,) float, m.
     label_clouds : bool
-        Write each static cloud's name in 3-D above its top centre.
+        Label each static cloud and solid with its name: a box off the body, joined to
+        its top centre by a leader line (an SVG annotation, drawn above the scene: never
+        hidden by a body); the marks get such labels too, whatever this says.
     camera_focus : (P, 3) float, m, optional
-        Points the initial camera must show (robot base, stations): it looks at their
-        centroid from above, from the side away from the clouds.
+        Points the initial camera looks at (robot base, stations): their centroid, from
+        +x, -y and 45 degrees up as every viewer (else the centre of the box), as near as
+        shows the whole box.
     title : str
         Plot and page title.
     max_points : int
@@ -520,21 +649,13 @@ def write_viewer(
             label_text.append(name)
             label_color.append(color)
         shown.add(name)
-    if label_clouds and label_text:
-        lx = np.asarray(label_xyz, dtype=np.float64)
-        bounds.append(lx.astype(np.float32))
-        traces.append(
-            go.Scatter3d(
-                x=lx[:, 0],
-                y=lx[:, 1],
-                z=lx[:, 2],
-                mode="text",
-                name="labels",
-                text=[gl_text(t) for t in label_text],
-                textfont={"size": 15, "color": label_color},
-                hoverinfo="skip",
-            )
-        )
+    # the labels: SVG annotations above the 3-D scene (never hidden by a body), each off
+    # its body with a leader line to it (placed by _place_labels); machines and clouds
+    # first, then the marks (stations)
+    labels: list[tuple[str, FloatArray, str, int]] = []
+    if label_clouds:
+        named = zip(label_text, label_xyz, label_color, strict=True)
+        labels += [(t, np.asarray(x, dtype=np.float64), str(c), 15) for t, x, c in named]
     groups = list(dict.fromkeys(g for g, _, _ in mk))
     for gi, group in enumerate(groups):
         members = [(lab, xyz) for g, lab, xyz in mk if g == group]
@@ -545,27 +666,33 @@ def write_viewer(
                 x=xyz[:, 0],
                 y=xyz[:, 1],
                 z=xyz[:, 2],
-                mode="markers+text",
+                mode="markers",
                 name=plotly_text(group),
-                text=[gl_text(m[0]) for m in members],
                 hovertext=[plotly_text(m[0]) for m in members],
-                textposition="top center",
+                hoverinfo="text",
                 marker={
                     "size": 6,
                     "symbol": _MARK_SYMBOLS[gi % len(_MARK_SYMBOLS)],
                     "color": _MARK_COLORS[gi % len(_MARK_COLORS)],
                     "line": {"width": 1, "color": "#ffffff"},
                 },
-                textfont={"size": 12, "color": _MARK_COLORS[gi % len(_MARK_COLORS)]},
             )
         )
+        tint = _MARK_COLORS[gi % len(_MARK_COLORS)]
+        labels += [(m[0], np.asarray(m[1], dtype=np.float64), tint, 12) for m in members]
 
     frames: list[Any] = []
+    avoid: list[FloatArray] = []
+    obstacles: list[FloatArray] = [p[:: max(1, len(p) // 1500)] for _, p, _ in cl if len(p)]
+    obstacles += [_on_triangles(v, t) for _, v, t, _ in so]
     layout_extra: dict[str, Any] = {}
     info: dict[str, Any] = {"plans": [], "active": 0, "robot": -1, "closest": -1}
     if anim is not None:
         bodies, plans, active = anim
         moving = [_moving_points(bodies, pl.poses) for pl in plans]  # each (F, P, 3)
+        T0 = plans[active].poses[0]  # (B, 4, 4): the bodies where the viewer opens
+        for b, (_, hv, _, ht) in enumerate(bodies):
+            obstacles.append(_on_triangles(hv @ T0[b, :3, :3].T + T0[b, :3, 3], ht))
         for m in moving:
             bounds.append(m.reshape(-1, 3))
         # every body a solid: its convex hull, lit, one mesh for all of them
@@ -602,6 +729,8 @@ def write_viewer(
             cy = [] if first is None else first[1][:, 1].tolist()
             cz = [] if first is None else first[1][:, 2].tolist()
             ctext = ["", gl_text(first[2])] if first is not None else []
+            if first is not None:  # its text, right of its second point: kept clear
+                avoid.append(np.asarray(first[1][1], dtype=np.float64))
             traces.append(
                 go.Scatter3d(
                     x=cx,
@@ -702,18 +831,19 @@ def write_viewer(
     }
     span = hi - lo
     ratio = span / span.max()
-    scene_pts = np.concatenate([p for _, p, _ in cl if p.shape[0]] or [allpts], axis=0)
     # the title wrapped (plotly does not), each line escaped; the plan animated on its own line
     lines = [plotly_text(x) for x in textwrap.wrap(title, _TITLE_WIDTH)] or [""]
     if info["plans"]:
         lines.append(f"animated: {info['plans'][info['active']]['title_name']}")
     fig = go.Figure(data=traces, frames=frames or None)
+    camera = _camera(focus, lo, hi)
     fig.update_layout(
         title={"text": "<br>".join(lines)},
         scene={
             "aspectmode": "manual",
             "aspectratio": {"x": ratio[0], "y": ratio[1], "z": ratio[2]},
-            "camera": _camera(focus, scene_pts, lo, hi),
+            "camera": camera,
+            "annotations": _annotations(labels, camera, lo, hi, avoid, _obstacles(obstacles)),
             **axes,
         },
         legend={"itemsizing": "constant"},
@@ -762,9 +892,12 @@ def write_viewer(
 
 _PAGE = """<!DOCTYPE html>
 <html>
-<head><meta charset="utf-8" /><title>{title}</title></head>
+<head><meta charset="utf-8" /><title>{title}</title>
+<style>html, body {{ height: 100%; margin: 0; }}
+body {{ display: flex; flex-direction: column; }}
+#{div} {{ flex: 1 1 auto; min-height: 480px; width: 100%; }}</style></head>
 <body>{bar}
-<div id="{div}" class="plotly-graph-div" style="height:85vh; width:100%;"></div>
+<div id="{div}" class="plotly-graph-div"></div>
 <script type="text/javascript">
 (async function () {{
     async function unpack(packed) {{  // base64 of gzip -> text
