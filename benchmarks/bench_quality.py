@@ -20,6 +20,10 @@ main
 alpha1
     ``plan(..., alpha=1.0)`` (B-spline and sextic) time over TOPP-RA's time-optimal time
     on the plan's own path. Target <= 1.15.
+
+Every feasible plan of the run (every section) is also sampled at 0.1 ms: its peak
+velocity, acceleration and torque over their limits, <= 1 when the limits hold between
+the 1 ms verification's samples (issue 37, part 5); the summary counts the plans over.
 speed
     The default ``plan()`` (seed 0, default options, 2 processes unless ``--processes``)
     on the 4 pairs x alpha 0.25 / 0.5 / 0.75 x B-spline and sextic: wall and CPU time
@@ -183,6 +187,7 @@ class Row:
     feasible: bool
     note: str = ""
     t_over_topp: float = float("nan")
+    fine: float = float("nan")  # the worst v, a, torque / limit at 0.1 ms samples
     obj: float = field(init=False)
 
     def __post_init__(self) -> None:
@@ -363,6 +368,22 @@ def run_plan(
     return _PLANS[k]
 
 
+def fine_ratio(cell: Any, traj: Any) -> float:
+    """The worst velocity, acceleration and torque (the plan's robot and load) / limit of
+    a trajectory at 0.1 ms samples, its end included: <= 1 when the limits hold between
+    the 1 ms verification's samples too (issue 37, part 5)."""
+    T = float(traj.duration)
+    t = np.append(np.arange(0.0, T, 1e-4), T)
+    s = traj.sample(t)
+    lim = cell.robot.limits
+    tau = cell.robot.inverse_dynamics(s.q, s.qd, s.qdd)
+    return max(
+        float(np.max(np.abs(s.qd) / lim.velocity)),
+        float(np.max(np.abs(s.qdd) / lim.acceleration)),
+        float(np.max(np.abs(tau) / lim.torque)),
+    )
+
+
 def plan_row(cell: Any, pair: str, alpha: float, res: Any, method: str) -> Row:
     note = "" if res.feasible else "; ".join(res.violations[:1])[:90]
     T = float(res.execution_time_s)
@@ -371,6 +392,9 @@ def plan_row(cell: Any, pair: str, alpha: float, res: Any, method: str) -> Row:
         note += f" [res.objective {res.objective:.4f} differs]"
     r = Row(pair, alpha, method, T, J, float(res.wall_time_s), bool(res.feasible), note)
     r.t_over_topp = T / own_path_topp_time(cell, res.trajectory)
+    if res.feasible:
+        r.fine = fine_ratio(cell, res.trajectory)
+        r.note += f"0.1 ms peak {r.fine:.4f}" + ("" if r.fine <= 1.0 else " OVER")
     return r
 
 
@@ -607,7 +631,7 @@ def summary_speed(sp: dict[str, Any]) -> None:
 
 
 # ---------------------------------------------------------------------------- summary
-def summary(rows: list[Row], a1: list[Row], sp: dict[str, Any] | None) -> None:
+def summary(cell: Any, rows: list[Row], a1: list[Row], sp: dict[str, Any] | None) -> None:
     say("\n== final table ==")
     say(HEADER)
     for r in rows + a1:
@@ -661,6 +685,14 @@ def summary(rows: list[Row], a1: list[Row], sp: dict[str, Any] | None) -> None:
             f"{'met' if bs_miss == 0 else 'MISSED'} ({bs_miss} lost; worst margin "
             f"{100 * bs_worst:+.1f} %)"
         )
+    fine = [(k, fine_ratio(cell, res.trajectory)) for k, res in _PLANS.items() if res.feasible]
+    if fine:
+        over = [k for k, f in fine if not f <= 1.0]
+        say(
+            f"v, a and torque limits hold at 0.1 ms on every feasible plan of this run: "
+            f"{'met' if not over else 'MISSED'} ({len(over)} of {len(fine)} over; worst "
+            f"{max(f for _, f in fine):.5f}{'; ' + str(over[:3]) if over else ''})"
+        )
     if a1:
         bs = [r for r in a1 if r.method.startswith("cloudtraj bspl")]
         ratios = [r.t_over_topp for r in bs]
@@ -706,7 +738,7 @@ def main() -> None:
     a1 = section_alpha1(cell, seeds, args.processes) if "alpha1" in sections else []
     if "seeds" in sections:
         section_seeds(cell, args.quick, args.processes)
-    summary(rows, a1, sp)
+    summary(cell, rows, a1, sp)
     say(f"\ntotal {time.perf_counter() - t0:.0f} s; load average {load()} at the end")
 
 

@@ -92,6 +92,7 @@ def test_cycle_command_plans_verifies_and_exports_the_example(
     import cloudtraj.planning.process_cycle as pc
     from cloudtraj.planning.result import PlanResult
     from cloudtraj.report.export import read_trajectory_csv
+    from cloudtraj.trajectory.envelope import sample_envelope
 
     planned: list[ProcessCycle] = []
 
@@ -117,7 +118,7 @@ def test_cycle_command_plans_verifies_and_exports_the_example(
         for ln in (st.approach, st.retract):
             data = read_trajectory_csv(out / "lines" / f"{st.station}_{ln.kind}.csv")
             ref = payload_torques(cell, ln.loaded, data["q"], data["qd"], data["qdd"])
-            peak = float(np.max(np.abs(ref) / lim))
+            peak = float(np.max(sample_envelope(ref) / lim))  # the between-samples rule
             np.testing.assert_allclose(legs[f"{st.station} {ln.kind}"]["peak_torque_ratio"],
                                        peak, rtol=1e-6)  # fmt: skip
             n_loaded += ln.loaded
@@ -126,7 +127,7 @@ def test_cycle_command_plans_verifies_and_exports_the_example(
         p = PlanResult.load(out / "transfers" / f"{i + 1}_{a}_{b}")
         t, smp = p.sampled(0.001)
         ref = payload_torques(cell, loaded, smp.q, smp.qd, smp.qdd)
-        peak = float(np.max(np.abs(ref) / lim))
+        peak = float(np.max(sample_envelope(ref) / lim))
         recorded = legs[f"{a} -> {b}"]["peak_torque_ratio"]
         assert peak <= recorded + 1e-9 and peak >= recorded - 5e-3, (peak, recorded)
         n_loaded += loaded

@@ -84,7 +84,8 @@ def test_kinematic_columns_equal_the_quintics_closed_forms(cell):
 def test_position_and_torque_columns_against_brute_force(cell, reference):
     """Position: the largest excess over the bounds / span on the candidate's own grid,
     from the numpy sampling; torque: the peak |tau| / limit on that grid from the
-    reference's pinocchio RNEA (with tool, gravity and balancer added apart)."""
+    reference's pinocchio RNEA (with tool, gravity and balancer added apart): the search
+    keeps the raw samples (the verification takes their envelope)."""
     P = _problem(cell, "sextic-via", 1, start="M1", goal="M2")
     X = P.seeds()[:6]
     r = P.evaluate(X)
@@ -195,18 +196,26 @@ def _with_limits(cell, lim):
 
 
 def test_torque_and_collision_checks_against_the_reference(cell, reference):
-    """Torque: the measure is the peak |tau| / limit of the reference's RNEA on the same
-    samples; collision: the least clearance lies between the reference's raw point
-    distance less the largest sampling inflation and that distance, and the straight
-    M1 -> M2 quintic's worst contact with M2's hood is reported with its pair and time."""
+    """Torque: the measure is the peak envelope (``sample_envelope``, a bound between the
+    samples) / limit of the reference's RNEA on the same samples; collision: the least
+    clearance lies between the reference's raw point distance less the largest sampling
+    inflation and that distance, and the straight M1 -> M2 quintic's worst contact with
+    M2's hood is reported with its pair and time."""
     q0, q1 = cell.station_q("M1"), cell.station_q("M2")
     traj = Quintic(q0, q1, 6.0)
     s = _sampled(cell, traj, 121)
     tau = reference.torques(s.q, s.qd, s.qdd)
     chk = Torque(cell.robot).verify(s)
+    from cloudtraj.trajectory.envelope import sample_envelope
+
     np.testing.assert_allclose(
-        chk.measure, np.abs(tau).max(0) / cell.robot.limits.torque, rtol=1e-9
+        chk.measure, sample_envelope(tau).max(0) / cell.robot.limits.torque, rtol=1e-9
     )
+    # On a 121-sample grid the torque between the samples stays under the envelope: the
+    # reference at 20 times the rate.
+    fine = _sampled(cell, traj, 2401)
+    tau_f = np.abs(reference.torques(fine.q, fine.qd, fine.qdd)).max(0)
+    assert np.all(tau_f <= sample_envelope(tau).max(0))
     col = Collision(None, imposed=False, cell=cell).verify(s)
     raw, _, k = reference.clearance(s.q)
     infl = float(np.max(cell.collision_model.pair_inflation))

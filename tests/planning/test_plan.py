@@ -624,8 +624,10 @@ def test_shared_evaluation_survives_a_killed_child(cell):
 
 def test_torque_scale_is_exact_on_the_verification_samples(cell):
     """torque_scale's s against brute force: the candidate scaled by s meets the torque
-    limits on the 1 ms verification's own samples with equality (to 1e-6), and scaled by
-    0.999 s it does not: tau = g + d / s^2 is exact, not a search."""
+    limits on the 1 ms verification's own samples under its between-samples rule (the
+    envelope, issue 37 part 5) with equality (to 1e-6), and scaled by 0.999 s it does not:
+    tau = g + d / s^2 is exact, and the envelope's bound is found to 1e-13 in 1 / s^2. The
+    raw samples at s stay strictly below the limit (the envelope is stricter)."""
     from cloudtraj.planning.optimize import torque_scale
     from cloudtraj.planning.verify import verify_profile
 
@@ -642,6 +644,13 @@ def test_torque_scale_is_exact_on_the_verification_samples(cell):
         ratios.append(float(ver.torque_ratio.max()))
     assert abs(ratios[0] - 1.0) < 1e-6
     assert ratios[1] > 1.0 + 1e-4
+    # At s the torque holds between the 1 ms samples too: 0.1 ms samples, raw, within it.
+    y = x.copy()
+    y[-2:] *= s
+    tr = P.decode(y[None]).traj[0]
+    fine = tr.sample(np.linspace(0.0, float(tr.duration), int(float(tr.duration) / 1e-4) + 2))
+    tau = cell.robot.inverse_dynamics(fine.q, fine.qd, fine.qdd)
+    assert np.max(np.abs(tau) / cell.robot.limits.torque) <= 1.0
 
 
 def test_alpha_one_plan_is_feasible(cell):

@@ -15,6 +15,7 @@ from tests._reference import payload_torques
 from cloudtraj.errors import InputError
 from cloudtraj.planning.multi import FAST_OPTIONS
 from cloudtraj.planning.process_cycle import plan_process_cycle, route_loads
+from cloudtraj.trajectory.envelope import sample_envelope
 from cloudtraj.workcell.cell import Workcell
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "pick_and_place_cell.yaml"
@@ -76,10 +77,11 @@ def test_pick_and_place_cycle_planned_and_verified(cell: Workcell) -> None:
             ref = _reference_torques(cell, ln.loaded, ln.q, ln.qd, ln.qdd)
             ours = c.robot.inverse_dynamics(ln.q, ln.qd, ln.qdd)
             np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-6)
-            # the verification's torque ratio is the reference's peak
+            # the verification's torque ratio is the reference's peak envelope (the
+            # between-samples rule of sample_envelope)
             np.testing.assert_allclose(
                 ln.verification.torque_ratio,
-                np.max(np.abs(ref) / lim, axis=0),
+                np.max(sample_envelope(ref) / lim, axis=0),
                 rtol=1e-9,
                 atol=1e-9,
             )

@@ -656,7 +656,17 @@ class Torque(Constraint):
     payload (eq. 6.1).
 
     Search: on each candidate's grid samples, peak |tau| / limit - 1. Verification: on
-    the dense samples; the measure is the peak ratio per joint (n,).
+    the dense samples, their envelope, not the samples
+    (:func:`~cloudtraj.trajectory.envelope.sample_envelope`: each sample raised by the
+    torque's largest change between neighbouring samples, an upper bound of |tau|
+    between the samples), so that a plan at its limit keeps it between the samples too;
+    the same rule as :func:`~cloudtraj.trajectory.retime.retime`'s torque limits, and the
+    one :func:`~cloudtraj.planning.optimize.torque_scale` times a plan to. The measure is
+    the peak envelope ratio per joint (n,). The search keeps the raw samples: its grid is
+    coarse (tens of ms), where the envelope's assumption on the torque's rate is not met
+    and its margin (the largest change between grid samples) would steer the search to
+    slower paths (the α = 1 demo plans 1-7 % slower) without making anything safe; the
+    final timing and the verification are where the rule holds.
 
     Parameters
     ----------
@@ -693,13 +703,15 @@ class Torque(Constraint):
         return out - 1.0
 
     def verify(self, s: Sampled) -> Check:
+        from cloudtraj.trajectory.envelope import sample_envelope
+
         L = self._limit
         tau = self.torques(s.q, s.qd, s.qdd)
         viols = s.non_finite("torque", tau)
         if viols:
             ratio = np.max(np.abs(tau) / L, axis=0)  # NaN on the joints concerned
         else:
-            ratio, viols = s.worst(self.name, self.unit, tau, L)
+            ratio, viols = s.worst(self.name, self.unit, sample_envelope(tau), L)
         return Check(self.name, tuple(viols), ratio)
 
 

@@ -14,6 +14,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj.planning.constraints import ConstraintName
 from cloudtraj.planning.problem import PlanProblem
 
 Array = NDArray[np.float64]
@@ -212,21 +213,36 @@ def pattern_search(
     return x
 
 
+def _envelope_within(g: Array, dyn: Array, x: float, L: Array) -> bool:
+    """Every sample's torque envelope of ``g + dyn x`` (K, n), N m, within ``L`` (n,)."""
+    from cloudtraj.trajectory.envelope import sample_envelope
+
+    return bool(np.all(sample_envelope(g + dyn * x) <= L))
+
+
 def torque_scale(problem: PlanProblem, x: Array, dt: float, iterations: int = 4) -> float:
     """The least uniform time scale ``s`` at which candidate ``x`` meets its torque limits
-    on the samples of the dense verification (step ``dt``, s), exactly.
+    on the samples of the dense verification (step ``dt``, s), exactly, under the
+    verification's between-samples rule (the envelope of
+    :func:`~cloudtraj.trajectory.envelope.sample_envelope`, as :class:`Torque` checks it).
 
     Scaling every interval by s keeps the path and gives ``q_s(t) = q(t / s)``, so at a
     point of the path the velocity is divided by s and the acceleration by s²; inverse
     dynamics (eq. 6.1) then splits into a part that does not depend on s (gravity and the
     position-dependent balancer, ``tau(q, 0, 0)``) and one that scales as 1 / s²
-    (inertia, Coriolis and centrifugal terms): ``tau_s = g + d / s²``. On each sample the
-    limits ``|g + d x| <= tau_max`` with ``x = 1 / s²`` hold for x in ``[0, x_max]``,
-    so the least s is ``1 / sqrt(min x_max)``, or ``inf`` if ``|g| > tau_max`` somewhere
-    (no speed is slow enough). The verification samples the scaled trajectory at
+    (inertia, Coriolis and centrifugal terms): ``tau_s = g + d x`` with ``x = 1 / s²``.
+    Each sample's envelope is a maximum of sums of ``|g + d x|`` terms and of the largest
+    ``|Δg + Δd x|`` nearby: convex in x, and the set of x where every envelope is within
+    its limit is an interval that holds 0 when gravity alone is within the limits (else
+    ``inf``: no speed is slow enough). Its upper end lies below the samples' own bound
+    ``min x_max`` of ``|g + d x| <= tau_max`` (the envelope is never below the sample) and
+    is found by bisection on x to 1e-13, from the feasible side; the least s is
+    ``1 / sqrt(x)``. The verification samples the scaled trajectory at
     ``ceil(s T / dt) + 1`` points, which depends on s: the computation is repeated on the
     grid of the s found until that grid no longer changes.
     """
+    from cloudtraj.trajectory.envelope import sample_envelope
+
     d = problem.decode(x[None]).traj[0]
     T = float(d.duration)
     robot = problem.robot
@@ -242,12 +258,26 @@ def torque_scale(problem: PlanProblem, x: Array, dt: float, iterations: int = 4)
         smp = d.sample(t)
         g = robot.inverse_dynamics(smp.q, np.zeros_like(smp.q), np.zeros_like(smp.q))
         dyn = robot.inverse_dynamics(smp.q, smp.qd, smp.qdd) - g
-        if np.any(np.abs(g) > L):
+        if np.any(sample_envelope(g) > L):
             return float("inf")
         with np.errstate(divide="ignore", invalid="ignore"):
             x_max = np.where(dyn > 0, (L - g) / dyn, np.where(dyn < 0, (-L - g) / dyn, np.inf))
-        xm = float(np.min(x_max))
-        s = 0.0 if not np.isfinite(xm) else 1.0 / np.sqrt(xm)
+        hi = float(np.min(x_max))
+        if not np.isfinite(hi):
+            s = 0.0
+            continue
+
+        lo = 0.0
+        if _envelope_within(g, dyn, hi, L):
+            lo = hi
+        else:
+            while hi - lo > 1e-13 * hi:
+                mid = 0.5 * (lo + hi)
+                if _envelope_within(g, dyn, mid, L):
+                    lo = mid
+                else:
+                    hi = mid
+        s = float("inf") if lo <= 0.0 else 1.0 / np.sqrt(lo)
     return float(s)
 
 
@@ -278,19 +308,30 @@ def time_scale(problem: PlanProblem, x: Array, dt: float = 0.001) -> Array:
     s_lo = float(np.max(problem.xl[-n_w:] / w))
     s_lim = max(s_v, s_a)
     scale = float(np.clip(max(s_opt, s_lim), s_lo, s_hi))
+    torque_exact = False
     for _ in range(3):  # the torque's scale is computed on the grid of the scale tried
         y = x.copy()
         y[-n_w:] = w * scale
         s_tau = torque_scale(problem, y, dt)
-        if s_tau <= 1.0 or not np.isfinite(s_tau):
+        if s_tau <= 1.0:
+            torque_exact = True
+            break
+        if not np.isfinite(s_tau):
             break
         scale = float(np.clip(scale * s_tau * (1 + 1e-7), s_lo, s_hi))
     y = x.copy()
     y[-n_w:] = w * scale
     ry = problem.evaluate(y[None])
-    # the search's torque samples are coarser than the verification's: a scale forced up
-    # by the exact torque bound is kept even where it looks worse to the search
-    return y if _violation(ry["G"][0]) <= _violation(r["G"][0]) else x
+    # The search's torque column is the envelope of the candidate's coarse grid samples,
+    # stricter than the verification's 1 ms envelope; where torque_scale has made the
+    # torque hold on the verification's samples, that column is left out of the
+    # comparison (the other columns the scaling changes, velocity and acceleration, are
+    # exact peaks): a scale set by the exact torque bound is kept even where it looks
+    # worse to the search.
+    keep = np.ones(r["G"].shape[-1], dtype=bool)
+    if torque_exact and ConstraintName.TORQUE in problem.constraint_names:
+        keep[problem.column(ConstraintName.TORQUE)] = False
+    return y if _violation(ry["G"][0][keep]) <= _violation(r["G"][0][keep]) else x
 
 
 def non_dominated(F: Array) -> NDArray[np.int64]:

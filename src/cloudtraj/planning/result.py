@@ -119,7 +119,9 @@ class PlanMetrics:
     via_points_xyz : (p, 3) float, m — the lead point at each via-point (cell frame).
     tcp_path_length_m : float, m — the TCP's path length (on the 1 ms samples).
     min_clearance_m : float, m — the least clearance of the 1 ms verification.
-    velocity_ratio, acceleration_ratio, torque_ratio : (n,) float — peak / limit.
+    velocity_ratio, acceleration_ratio, torque_ratio : (n,) float — peak / limit (the
+        torque's: the peak of the 1 ms samples' envelope,
+        :func:`~cloudtraj.trajectory.envelope.sample_envelope`, a bound between them).
 
     Arrays are read-only.
     """

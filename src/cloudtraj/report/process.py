@@ -63,7 +63,9 @@ class LegRow:
     loaded : bool — the part held
     load_kg : float, kg — the load on the flange (the tool, with the part when held)
     time_s : float, s — the planned duration
-    torque_ratio : float — the peak over joints and 1 ms samples of |torque| / limit
+    torque_ratio : float — the peak over joints and 1 ms samples of the torque's
+        envelope / limit (:func:`~cloudtraj.trajectory.envelope.sample_envelope`: a bound
+        between the samples too)
     clearance_m : float, m — the least clearance of the 1 ms verification (on a line, of
         the pairs checked: those of the contact allowance left out within its reach)
     feasible : bool
