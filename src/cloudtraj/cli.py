@@ -1996,10 +1996,15 @@ def _process_cycle(
         _bad("--jmax", f"expected one number or {c.robot.n_joints} (one per joint)", jl)
     route_loads(c, stations, field="--route")  # the route's sense of the part, first
     with _progress_bar(console) as bar:
-        bar.add_task("planning the pick-and-place cycle: lines, then transfers", info="")
+        task = bar.add_task("planning the pick-and-place cycle: lines, then transfers", info="")
+
+        def tell(step: str, done: int, total: int) -> None:
+            _interrupt.check()
+            bar.update(task, description=f"planning: {escape(step)}", completed=done, total=total)
+
         cyc = plan_process_cycle(
             c, stations, profile=profile, alpha=alpha, seed=seed, options=opts,
-            processes=processes,
+            processes=processes, progress=tell,
         )  # fmt: skip
     if cyc.status is Status.INTERRUPTED:
         _fail(_interrupt.exit_code(), "interrupted: nothing written")

@@ -17,7 +17,7 @@ held (:func:`route_loads`).
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -170,6 +170,7 @@ def plan_process_cycle(
     seed: int = 0,
     options: PlanOptions | None = None,
     processes: int | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> ProcessCycle:
     """Plan a pick-and-place cycle along ``route`` (see the module).
 
@@ -180,6 +181,9 @@ def plan_process_cycle(
     profile, alpha, n_via, seed, options, processes
         Each transfer's, as :func:`~cloudtraj.planning.api.plan` (the options'
         ``verify_dt`` and ``jerk_limit`` are the lines' too)
+    progress : optional callback ``(step, done, total)``, told as each step starts: the
+        step's description, how many of the ``total`` steps (every station's two lines,
+        then the transfers) are done
 
     Returns
     -------
@@ -204,12 +208,15 @@ def plan_process_cycle(
         return held if (loaded and held is not None) else cell
 
     line_opts = LineOptions(dt=opts.verify_dt, jerk_limit=opts.jerk_limit)
+    total = 2 * len(names) + len(names) - 1
+    tell = progress or (lambda step, done, n: None)
     leave = []
     steps = []
-    for name, before in zip(names, arrive, strict=True):
+    for k, (name, before) in enumerate(zip(names, arrive, strict=True)):
         pr = cell.processes[name]
         after = before if pr.action is None else pr.action == "grip"
         leave.append(after)
+        tell(f"lines at {name}", 2 * k, total)
         app = plan_line(with_load(before), name, LineKind.APPROACH, bodies=bodies,
                         loaded=before, options=line_opts)  # fmt: skip
         ret = plan_line(with_load(after), name, LineKind.RETRACT, bodies=bodies,
@@ -237,6 +244,7 @@ def plan_process_cycle(
         )
     transfers = []
     for i, req in enumerate(requests):
+        tell(f"transfer {names[i]} -> {names[i + 1]}", 2 * len(names) + i, total)
         log.info("transfer %s -> %s (%s)", names[i], names[i + 1],
                  "part held" if leave[i] else "empty")  # fmt: skip
         transfers.append(plan(req, processes=processes))
