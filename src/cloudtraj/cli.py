@@ -2115,6 +2115,16 @@ def scan(
     keep_outliers: Annotated[
         bool, typer.Option(help="Keep statistical outliers as obstacles.")
     ] = False,
+    walls: Annotated[
+        bool,
+        typer.Option(help="Find walls and fences (large vertical planes) first, as objects."),
+    ] = True,
+    wall_min_length: Annotated[
+        float, typer.Option(help="A wall or fence face is at least this long, m [0.1, 100].")
+    ] = 2.0,
+    wall_min_height: Annotated[
+        float, typer.Option(help="A wall or fence face is at least this high, m [0.1, 100].")
+    ] = 1.5,
     names: Annotated[
         Path | None, typer.Option(help="YAML mapping renaming objects (M1: press).")
     ] = None,
@@ -2153,6 +2163,8 @@ def scan(
         _float_in("--margin", margin, 0.0, 1.0)
         _float_in("--max-memory", max_memory, 0.01, 64.0)
         _int_in("--min-object", min_object, 1, 10**6)
+        _float_in("--wall-min-length", wall_min_length, 0.1, 100.0)
+        _float_in("--wall-min-height", wall_min_height, 0.1, 100.0)
         v = spacing / 2 if voxel is None else voxel
         _float_in("--voxel", v, 0.002, 0.25)
         _float_in("--gap", gap, 3.5 * v, 2.0)
@@ -2165,7 +2177,8 @@ def scan(
         _check_out_dir(out)
         opt = ScanOptions(
             voxel=v, floor_tolerance=floor_tolerance, floor_z=floor_z, robot_padding=padding,
-            gap=gap, min_object_voxels=min_object, keep_outliers=keep_outliers,
+            gap=gap, min_object_voxels=min_object, keep_outliers=keep_outliers, walls=walls,
+            plane_min_length=wall_min_length, plane_min_height=wall_min_height,
         )  # fmt: skip
         with _progress_bar(console) as bar:
             task = bar.add_task("reading the scan", total=None, info="")

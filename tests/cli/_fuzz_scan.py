@@ -346,14 +346,14 @@ def scan_cases(rng: random.Random, tmp: Path) -> list[tuple[Any, ...]]:
         ("one.ply", ply(one)),
         ("one.las", las(one, tmp)),
     ):
-        # one point does not hold the robot base: refused as such
+        # one point is too few for a cell (at least 1,000): refused naming the file
         out.append(
             (
                 f"scan {fname}: one point",
                 {fname: content},
                 _scan_args(fname),
                 "error",
-                ["--base"],
+                [fname, "holds 1 points: too few for a cell"],
                 None,
             )
         )

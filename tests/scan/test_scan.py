@@ -366,6 +366,7 @@ def test_cli_scan_writes_the_cell_and_refuses_bad_input(tiny, tmp_path):
         (["--gap", "0.01"], "gap"),
         (["--voxel", "0"], "--voxel"),
         (["--crop", "1,1,1,0,0,0"], "--crop"),
+        (["--wall-min-height", "0"], "--wall-min-height"),
     ):
         r = subprocess.run([*cmd, *args, "--out", str(tmp_path / "bad")],
                            capture_output=True, text=True, timeout=300)  # fmt: skip

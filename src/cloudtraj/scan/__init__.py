@@ -1,5 +1,6 @@
 """From a scan of the cell to a cell file: read, voxelize, remove the floor and the robot,
-cluster the rest into named objects, and write ``cell.yaml`` with one cloud per object.
+set the walls apart, cluster the rest into named objects, and write ``cell.yaml`` with one
+cloud per object.
 
 The library behind ``cloudtraj scan``: :func:`read_voxels` (every scan format, in chunks),
 :func:`segment` (the steps, with :class:`ScanOptions`), :func:`write_scan_cell` (the cell

@@ -1,12 +1,22 @@
-"""Segmenting a voxelized scan: outliers, the floor, the robot, then objects.
+"""Segmenting a voxelized scan: outliers, the floor, the robot, walls, then objects.
 
 Every step works on the occupied voxels of :class:`~cloudtraj.scan.read.VoxelGrid`, in the
-cell frame (the robot's base frame), and labels each voxel with its fate. Only two kinds
-of voxel are ever taken out of the obstacles: floor voxels within the plane tolerance that
-carry nothing above them, and robot voxels inside the robot's padded bodies. Statistical
-outliers are set apart and counted (kept as obstacles with ``keep_outliers``). Everything
-else ends up in a named object: clusters too small to be a machine are gathered into one
-``clutter`` object, never dropped.
+cell frame (the robot's base frame), and labels each voxel with its fate, in this order:
+
+1. statistical outliers are set apart and counted (kept as obstacles with
+   ``keep_outliers``);
+2. the floor plane is found (RANSAC on the voxels), and the robot's voxels inside its
+   padded bodies at the scan configuration are removed;
+3. the walls, fences and panels, large vertical planes among the voxels standing above
+   the floor (:mod:`cloudtraj.scan.planes`), each become an object of their own before
+   any clustering, so that a machine a few centimetres from a fence stays apart;
+4. the floor is decided point by point in the voxels near it (a second pass over their
+   points): the plane refitted on the points, the noise from its own residuals; a point
+   within the floor tolerance is floor unless it stands at the foot of a standing
+   surface (:class:`FloorPoints`). A voxel of floor and object points stays an object's;
+5. what is left is clustered by single linkage at ``gap``: machines ``M1``, ``M2``, ... by
+   size; small clusters are floor (thin sheets on it), outliers (scattered noise) or
+   gathered into one ``clutter`` object, never dropped.
 """
 
 from __future__ import annotations
