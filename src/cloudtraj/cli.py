@@ -1811,10 +1811,15 @@ def plan_cell_cmd(
             for spec, robot, legs, d in parsed
         ]
         with _progress_bar(console) as bar:
-            bar.add_task("planning every robot, then jointly", info="")
+            shown = bar.add_task("planning every robot, then jointly", info="")
+
+            def tell(step: str, done: int, total: int) -> None:
+                _interrupt.check()
+                bar.update(shown, description=f"planning: {step}", completed=done, total=total)
+
             res = plan_cell(
                 c, tasks, profile=profile, alpha=alpha, seed=seed, options=opts,
-                joint_generations=joint_generations, processes=processes,
+                joint_generations=joint_generations, processes=processes, progress=tell,
             )  # fmt: skip
         _write_multi(console, out, c, res, figures, rapid, allow_infeasible)
 
@@ -1920,10 +1925,16 @@ def cycle_cmd(
 
         try:
             with _progress_bar(console) as bar:
-                bar.add_task("planning and scheduling every robot's legs", info="")
+                shown = bar.add_task("planning and scheduling every robot's legs", info="")
+
+                def tell(step: str, done: int, total: int) -> None:
+                    _interrupt.check()
+                    bar.update(shown, description=f"planning: {step}", completed=done,
+                               total=total)  # fmt: skip
+
                 res = plan_cell_cycle(
                     c, routes, profile=profile, alpha=alpha, seed=seed, options=opts,
-                    dwell_s=dwell, processes=processes,
+                    dwell_s=dwell, processes=processes, progress=tell,
                 )  # fmt: skip
         except InputError as exc:
             if not (exc.field or "").startswith("routes"):

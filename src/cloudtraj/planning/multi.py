@@ -34,7 +34,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -581,6 +581,7 @@ def plan_cell(
     cross_dt: float = 0.01,
     delay_step: float = 0.05,
     processes: int | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> CellPlan:
     """Plan one transfer per robot jointly, so that no two robots collide at any time.
 
@@ -598,6 +599,9 @@ def plan_cell(
     cross_dt : s, the robot-robot sample step of the search (swept between samples)
     delay_step : s, the grid of the delay search
     processes : as in :func:`~cloudtraj.planning.api.plan`, for each robot's own search
+    progress : optional callback ``(step, done, total)``, told as each of the five steps
+        starts (every robot alone, together, the least waits, the joint search, the 1 ms
+        verification)
 
     Returns
     -------
@@ -626,8 +630,10 @@ def plan_cell(
         )
     opts = options or FAST_OPTIONS
     timings: dict[str, float] = {}
+    tell = progress or (lambda step, done, total: None)
 
     # 1. every robot alone (in parallel processes when allowed: the same plans, to the bit)
+    tell("every robot alone", 0, 5)
     kw = {"profile": profile, "n_via": n_via, "alpha": alpha, "seed": seed, "options": opts}
     alone = _plan_alone(cell, tl, kw, usable_processes(processes))
     problems: list[PlanProblem] = []
@@ -642,6 +648,7 @@ def plan_cell(
     timings["alone_s"] = time.perf_counter() - t_wall
 
     # 2. together at the given delays
+    tell("together, at the given delays", 1, 5)
     given = np.array([t.delay_s for t in tl])
     horizon = float(sum(r.execution_time_s for r in alone)) + float(given.max())
     lo = given.copy()
@@ -658,6 +665,7 @@ def plan_cell(
     seeds = [x_alone]
 
     # 3. the least waits that clear the robots on those paths
+    tell("the least waits that clear them", 2, 5)
     t1 = time.perf_counter()
     if indep_collides:
         best = _delay_search(joint, x_alone, tl, delay_step, horizon)
@@ -666,6 +674,7 @@ def plan_cell(
     timings["delays_s"] = time.perf_counter() - t1
 
     # 4. the joint search from those seeds
+    tell("the joint search", 3, 5)
     t2 = time.perf_counter()
     joint.extra_seeds = np.stack(seeds)
     x = seeds[0]
@@ -688,6 +697,7 @@ def plan_cell(
         x = _best(joint, np.stack([search.x, *seeds]))
     timings["joint_s"] = time.perf_counter() - t2
     t3 = time.perf_counter()
+    tell("the 1 ms verification", 4, 5)
     out = _finish(cell, joint, x, tl, names, alone, indep_collides, indep_clear, opts, seed)
     timings["verify_s"] = time.perf_counter() - t3
     return CellPlan(**{**out, "wall_time_s": time.perf_counter() - t_wall, "timings": timings})

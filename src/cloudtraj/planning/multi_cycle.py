@@ -21,7 +21,7 @@ each :class:`Leg` records how long it waited before it and why.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -337,6 +337,7 @@ def plan_cell_cycle(
     cross_dt: float = 0.01,
     max_rounds: int = 400,
     processes: int | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> CellCycle:
     """Plan and schedule every robot's route through its stations (see the module).
 
@@ -352,6 +353,9 @@ def plan_cell_cycle(
     cross_dt : s, the robot-robot sample step while scheduling (swept between samples);
         the final check is at ``options.verify_dt``
     max_rounds : rounds of giving way before the cycle is returned as infeasible
+    processes : as in :func:`~cloudtraj.planning.api.plan`, for the legs' own searches
+    progress : optional callback ``(step, done, total)``: the legs alone (0 of 2), then
+        the schedule (1 of 2)
 
     Raises
     ------
@@ -378,6 +382,8 @@ def plan_cell_cycle(
     opts = options or FAST_OPTIONS
     tasks = [Task(r, a, b) for r, seq in rt.items() for a, b in zip(seq, seq[1:], strict=False)]
     kw = {"profile": profile, "n_via": n_via, "alpha": alpha, "seed": seed, "options": opts}
+    tell = progress or (lambda step, done, total: None)
+    tell(f"every robot's {len(tasks)} legs alone", 0, 2)
     results = _plan_alone(cell, tasks, kw, usable_processes(processes))
     by_robot: dict[str, list[PlanResult]] = {r: [] for r in rt}
     for task, res in zip(tasks, results, strict=True):
@@ -386,6 +392,7 @@ def plan_cell_cycle(
     extra = {r: [0.0] * len(v) for r, v in by_robot.items()}
     names = cell.robot_names
     rounds = 0
+    tell("the schedule (a leg waits where robots would collide)", 1, 2)
     while True:
         starts, why = _schedule(cell, rt, durations, extra, float(dwell_s))
         legs = _legs(rt, by_robot, starts, why, durations, float(dwell_s))
