@@ -429,6 +429,23 @@ def test_yu2025_task4_alpha_one() -> None:
     assert float(slow.duration) >= float(fast.duration)
 
 
+def test_alpha_one_passes_the_waypoints_exactly() -> None:
+    """Ruckig reaches a target to its position precision (about 1e-8): on bench_retime's
+    multi-waypoint path 167 the chain passed a waypoint 4.8e-9 rad off. Each segment's end
+    error is now taken out by a rest-to-rest jerk correction: the waypoints are met to
+    rounding, and position, velocity and acceleration stay continuous at every break."""
+    rng = np.random.default_rng(2)
+    for _ in range(168):
+        m = int(rng.integers(3, 9))
+        q = rng.uniform(-1.5, 1.5, (m, 6))
+    tr = retime(q, VMAX, AMAX, JMAX, 1.0)
+    assert np.max(np.abs(tr(tr.info.waypoint_times) - q)) < 1e-12
+    b = tr.breaks[1:-1]
+    for nu, tol in ((0, 1e-10), (1, 1e-9), (2, 1e-8)):
+        assert np.max(np.abs(tr(b - 1e-12, nu) - tr(b + 1e-12, nu))) < tol
+    _check_limits(tr)
+
+
 def test_alpha_one_is_ruckig_exact_per_segment() -> None:
     """At α = 1 every segment between the reported waypoint states takes Ruckig's exact
     minimum time for those states (independent call), and the chain stops nowhere."""

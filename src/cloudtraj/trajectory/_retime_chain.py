@@ -59,6 +59,7 @@ class Chain:
         self.vlist = [(w[0] * (1.0 - 1e-12)).tolist() for w in self.wp_lim]
         self.alist = [w[1].tolist() for w in self.wp_lim]
         self.jlist = [w[2].tolist() for w in self.wp_lim]
+        self.j2list = [(2.0 * w[2]).tolist() for w in self.wp_lim]
         self._uniform = bool(np.all(self.slow == self.slow[0]))
         self._set_lim = -1
 
@@ -89,6 +90,16 @@ class Chain:
         V = self.vlist[i][j]
         over = a * abs(a) / (2.0 * self.jlist[i][j])
         return abs(a) <= self.alist[i][j] and abs(v + over) <= V and abs(v - over) <= V
+
+    def safe_state(self, i: int, vs: list[float], accs: list[float]) -> bool:
+        """:meth:`safe_joint` for every joint of waypoint i at once (vs, accs: (n,))."""
+        for v, a, V, A, J2 in zip(
+            vs, accs, self.vlist[i], self.alist[i], self.j2list[i], strict=True
+        ):
+            over = a * abs(a) / J2
+            if abs(a) > A or abs(v + over) > V or abs(v - over) > V:
+                return False
+        return True
 
     def segment_time(self, i: int, x0: FloatArray, x1: FloatArray) -> float:
         """Minimum duration (s) of segment i between states x0 and x1 (n, 2); inf if none."""
@@ -122,7 +133,20 @@ class Chain:
             if not rows:  # no motion at all
                 rows.append((0.0, float(self.q[i, d]), 0.0, 0.0, 0.0))
             phases.append(rows)
-        cand = np.unique(np.concatenate([[0.0, T], [r[0] for rows in phases for r in rows]]))
+        # Ruckig reaches its target to its position precision (about 1e-8): the end
+        # error e is taken out by a rest-to-rest correction of jerk ±J_e on the segment's
+        # quarters (+, -, -, +; displacement 2 J_e (T/4)³ = e), which keeps the position,
+        # velocity and acceleration at both ends and the jerk piecewise constant.
+        e = np.zeros(n)
+        for d, rows in enumerate(phases):
+            t0, p, v, a, jk = rows[-1]
+            w = T - t0
+            e[d] = self.q[i + 1, d] - (p + v * w + a * w**2 / 2.0 + jk * w**3 / 6.0)
+        fix = bool(np.any(e != 0.0)) and T > 0.0
+        quarters = np.array([0.0, 0.25 * T, 0.5 * T, 0.75 * T])
+        extra = quarters[1:] if fix else np.zeros(0)
+        starts = [r[0] for rows in phases for r in rows]
+        cand = np.unique(np.concatenate([[0.0, T], starts, extra]))
         keep = [0.0]
         tol = 1e-12 * max(T, 1e-12)
         for tb in cand[1:]:
@@ -143,6 +167,22 @@ class Chain:
             coeffs[:, d, 1] = v + a * tau + jk * tau**2 / 2.0
             coeffs[:, d, 2] = (a + jk * tau) / 2.0
             coeffs[:, d, 3] = jk / 6.0
+        if fix:
+            h4 = 0.25 * T
+            sgn = np.array([1.0, -1.0, -1.0, 1.0])
+            st = np.zeros((4, 3))  # (p, v, a) per unit J_e at each quarter's start
+            for k in range(3):
+                p0, v0, a0 = st[k]
+                jq = sgn[k]
+                st[k + 1] = (p0 + v0 * h4 + a0 * h4**2 / 2 + jq * h4**3 / 6,
+                             v0 + a0 * h4 + jq * h4**2 / 2, a0 + jq * h4)  # fmt: skip
+            qk = np.clip(np.searchsorted(quarters, mid, side="right") - 1, 0, 3)
+            w = left - quarters[qk]
+            p0, v0, a0, jq = st[qk, 0], st[qk, 1], st[qk, 2], sgn[qk]
+            c0 = p0 + v0 * w + a0 * w**2 / 2 + jq * w**3 / 6
+            unit = np.stack([c0, v0 + a0 * w + jq * w**2 / 2, (a0 + jq * w) / 2, jq / 6], -1)
+            Je = e / (2.0 * h4**3)  # (n,)
+            coeffs += unit[:, None, :] * Je[None, :, None]
         coeffs[0, :, 0] = self.q[i]
         return PiecewisePolynomial._from_arrays(breaks, coeffs)
 
@@ -236,11 +276,7 @@ class Chain:
                     S2 = [[S[i][0][:], S[i][1][:]] for i in range(m)]
                     for i in range(1, m - 1):
                         S2[i][c] = [x * f for x in S2[i][c]]
-                    if not all(
-                        self.safe_joint(i, j, S2[i][0][j], S2[i][1][j])
-                        for i in range(1, m - 1)
-                        for j in range(n)
-                    ):
+                    if not all(self.safe_state(i, S2[i][0], S2[i][1]) for i in range(1, m - 1)):
                         continue
                     segs2 = [self._seg(i, *S2[i], *S2[i + 1]) for i in range(m - 1)]
                     if sum(sg[0] for sg in segs2) < total - 1e-12 * total:
@@ -268,7 +304,7 @@ class Chain:
                         f = 1.0 + sgn * rs
                         Y = [S[i][0][:], S[i][1][:]]
                         Y[c] = [x * f for x in Y[c]]
-                        if not all(self.safe_joint(i, j, Y[0][j], Y[1][j]) for j in range(n)):
+                        if not self.safe_state(i, Y[0], Y[1]):
                             continue
                         ta, acta = self._seg(i - 1, *S[i - 1], *Y)
                         tb, actb = self._seg(i, *Y, *S[i + 1])
