@@ -121,6 +121,36 @@ def deferred() -> Iterator[None]:
         _state.defer -= 1
 
 
+def let_go() -> None:
+    """What a process ending at once (``os._exit``) must let go of: its child processes
+    started through multiprocessing (Dask's local workers, a pool's forked workers) and its
+    named semaphores (:func:`release_semaphores`), in an order that leaves no trace.
+
+    The children are first stopped (SIGSTOP), then the semaphores released, then the
+    children killed (SIGKILL). Released first, a child still starting (unpickling its
+    nanny's queues) met the missing semaphores and printed a ``FileNotFoundError``
+    traceback on the caller's stream; killed first, the threads that react to a child's
+    death (a Dask nanny closing its queues) unlinked semaphores while this one released
+    them, and the exit could fall between such an unlink and its unregistering: the
+    resource tracker then warned of a "leaked" semaphore that no longer existed (3 of 30
+    batches interrupted while their cluster started). Stopped children neither run nor
+    die until their semaphores are gone from the finalizer registry, so nothing reacts."""
+    import signal as _signal
+
+    mp = sys.modules.get("multiprocessing.process")
+    pids: list[int] = []
+    if mp is not None:
+        with contextlib.suppress(Exception):
+            pids = [p.pid for p in mp.active_children() if p.pid]
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            os.kill(pid, _signal.SIGSTOP)
+    release_semaphores()
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            os.kill(pid, _signal.SIGKILL)
+
+
 def release_semaphores() -> int:
     """Unlink the named semaphores this process made through multiprocessing (Dask's
     local cluster: each nanny's two queues hold three each) and tell the resource tracker,
@@ -147,7 +177,7 @@ def _end_now(signum: int) -> None:
     import cloudtraj._io as _io
 
     _io.remove_temporaries()
-    release_semaphores()
+    let_go()
     with contextlib.suppress(Exception):
         sys.stderr.write(f"error: interrupted ({signal.Signals(signum).name})\n")
         sys.stderr.flush()

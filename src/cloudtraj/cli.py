@@ -2244,10 +2244,10 @@ def scan(
 def _exit_interrupted(signum: int | None = None) -> NoReturn:
     """Exit 130 / 143 at once (``signum``: default, the signal received): what is finished
     is written and closed; the interpreter's teardown (seconds on a loaded machine, with
-    numba and the search's arrays) is skipped, and the forked workers die with this
-    process (``_interrupt``), and the named semaphores of a local Dask cluster are
-    released (no "leaked semaphore objects" warning)."""
-    _interrupt.release_semaphores()
+    numba and the search's arrays) is skipped; the child processes and the named
+    semaphores of a local Dask cluster are let go of (``_interrupt.let_go``: no traceback
+    of a starting worker, no "leaked semaphore objects" warning)."""
+    _interrupt.let_go()
     _flush_streams()
     os._exit(_interrupt.exit_code(signum))
 

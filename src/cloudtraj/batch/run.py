@@ -503,10 +503,11 @@ def local_client(workers: int | None = None, *, scheduler: str | None = None) ->
 
     The local workers are this process's children as the forked ones of a plan are
     (:func:`cloudtraj._interrupt.child_started`): they die with it, leave Ctrl-C to it and
-    hold none of the caller's pipes. When the block ends on a signal that the CLI handles
-    (the process ends next), the workers are killed instead of closed: a worker inside a
-    compiled planning call answers the close only when the call returns (0.9-2.8 s
-    measured), and the command must end within 2 s."""
+    hold none of the caller's pipes. When the block ends on a signal that the CLI handles,
+    the cluster is not closed: the process ends next and kills the workers
+    (:func:`cloudtraj._interrupt.let_go`), where a close waits for a worker inside a
+    compiled planning call to answer (0.9-2.8 s measured; the command must end within
+    2 s)."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -532,27 +533,17 @@ def local_client(workers: int | None = None, *, scheduler: str | None = None) ->
             )
         )
         client = stack.enter_context(Client(cluster))  # type: ignore[no-untyped-call]
-        client.run(_worker_started, os.getpid())
         try:
+            client.run(_worker_started, os.getpid())
             yield client
         finally:
             if _interrupt.stopping():
-                _kill_workers(cluster)
-                stack.pop_all()  # the process ends at once: nothing to close gracefully
+                # the process ends next and kills the workers (_interrupt.let_go): no
+                # graceful close, and no complaint of the scheduler's about them
+                logging.getLogger("distributed").setLevel(logging.CRITICAL + 1)
+                stack.pop_all()
 
 
 def _worker_started(parent: int) -> None:
     """Run on each local worker: :func:`cloudtraj._interrupt.child_started`."""
     _interrupt.child_started(parent)
-
-
-def _kill_workers(cluster: object) -> None:
-    """SIGKILL the worker processes of a local cluster (their tasks are cancelled and they
-    hold no file of the batch's: the jobs' files are written by this process)."""
-    import signal
-
-    for nanny in list(getattr(cluster, "workers", {}).values()):
-        pid = getattr(getattr(getattr(nanny, "process", None), "process", None), "pid", None)
-        if pid:
-            with contextlib.suppress(OSError):
-                os.kill(pid, signal.SIGKILL)
