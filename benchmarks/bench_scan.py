@@ -5,7 +5,7 @@ Sections (``--sections``, comma separated; default all):
 * ``targets``: the synthetic scans of the demo cell (tests/scan/_synthetic.py: machine
   surfaces, floor, two fences, a cable tray, the robot with its gripper at a known
   configuration, 2 mm noise, 1 % outliers; 5 M points in millimetres), the demo scan and
-  the close one (a fence 5 cm behind M3, a wall 10 cm beside M1), through
+  the close one (a fence 5 cm behind M3, a wall 10 cm beside M1; and both at 2 cm), through
   ``scan_to_cell``: per machine the number of objects it fell into, its bounding-box IoU
   against the truth and its points removed; the fraction of floor and robot points
   removed; whether each fence, wall and the tray is an object of its own (targets: one
@@ -44,32 +44,39 @@ Q_DEG = np.degrees(syn.Q_SCAN)
 
 
 def section_targets(tmp: Path) -> None:
-    for close in (False, True):
-        _targets(tmp, close)
+    for close, gaps in ((False, (0.05, 0.10)), (True, (0.05, 0.10)), (True, (0.02, 0.02))):
+        _targets(tmp, close, gaps)
 
 
-def _targets(tmp: Path, close: bool) -> None:
+def _targets(tmp: Path, close: bool, gaps: tuple[float, float]) -> None:
     from test_scan import evaluate
 
     from cloudtraj.scan.pipeline import scan_to_cell
 
-    scan = syn.make_scan(5_000_000, close=close)
+    scan = syn.make_scan(5_000_000, close=close, gaps=gaps)
     p = tmp / "scan5m.ply"
     syn.write_ply(p, scan.points)
     t = time.perf_counter()
-    out = tmp / ("cell5m_close" if close else "cell5m")
+    out = tmp / (f"cell5m_close_{gaps[0]:g}_{gaps[1]:g}" if close else "cell5m")
     rep = scan_to_cell([p], out, scale=0.001, base=syn.BASE_IN_SCAN, q_scan_deg=Q_DEG)
     wall = time.perf_counter() - t
     seg = rep.segmentation
     ev = evaluate(scan, seg)
-    what = "close (fence 5 cm behind M3, wall 10 cm beside M1)" if close else "demo"
+    what = (
+        f"close (fence {100 * gaps[0]:g} cm behind M3, wall {100 * gaps[1]:g} cm beside M1)"
+        if close
+        else "demo"
+    )
     print(f"\n## targets: synthetic {what} scan, {len(scan.points):,} points (mm), {wall:.1f} s")
     print("| machine | objects | IoU | points removed |")
     print("|---|---|---|---|")
     ok = True
     objs = set()
-    for name, m in ev["machines"].items():
-        print(f"| {name} | {m['objects']} | {m['iou']:.3f} | {m['removed']} |")
+    fate = seg.fate(scan.cell_points())
+    for i, (name, m) in enumerate(ev["machines"].items()):
+        f = fate[scan.labels == syn.MACHINE0 + i]
+        where = {seg.objects[j].name: int(np.sum(f == j)) for j in np.unique(f[f >= 0])}
+        print(f"| {name} | {m['objects']} {where} | {m['iou']:.3f} | {m['removed']} |")
         ok &= m["objects"] == 1 and m["iou"] >= 0.9 and m["removed"] == 0
         objs.add(m["object"])
     n_mach = int(np.sum((scan.labels >= syn.MACHINE0) & (scan.labels < syn.MACHINE0 + 4)))

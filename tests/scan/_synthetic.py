@@ -120,26 +120,35 @@ def _machine_frame(spec: dict, name: str) -> np.ndarray:
     return pose_matrix(m["pose"].get("xyz", [0, 0, 0]), m["pose"].get("rpy_deg", [0, 0, 0]))
 
 
-def close_walls(spec: dict) -> tuple[list, list, list]:
+def close_walls(
+    spec: dict, fence_gap: float = 0.05, wall_gap: float = 0.10
+) -> tuple[list, list, list]:
     """The faces of the fence behind M3 and of the wall beside M1 (``close=True``), and the
-    footprints (centre xy, unit direction, half length) cut out of the floor under them."""
+    footprints (centre xy, unit direction, half length) cut out of the floor under them;
+    ``fence_gap``, ``wall_gap``: m between them and the machine."""
     P3 = _machine_frame(spec, "M3")  # M3's back is its local y = -1.4 (the tank's far side)
-    fence = _box_faces((4.0, 0.05, 2.0), P3 @ pose_matrix([0.0, -1.4 - 0.05 - 0.025, 1.0]), True)
+    yc = -1.4 - fence_gap - 0.025
+    fence = _box_faces((4.0, 0.05, 2.0), P3 @ pose_matrix([0.0, yc, 1.0]), True)
     P1 = _machine_frame(spec, "M1")  # M1's side is its local x = -0.65 (the body's)
-    o = P1[:3, :3] @ np.array([-0.65 - 0.10, -2.0, 0.0]) + P1[:3, 3]
+    o = P1[:3, :3] @ np.array([-0.65 - wall_gap, -2.0, 0.0]) + P1[:3, 3]
     u = P1[:3, :3] @ np.array([0.0, 3.0, 0.0])  # local y from -2.0 to 1.0
     wall = [(3.0 * 3.0, o, u, np.array([0.0, 0.0, 3.0]))]  # its one face, towards M1
     foot = [
-        ((P3 @ [0.0, -1.475, 0.0, 1.0])[:2], P3[:2, 0], 2.0),
+        ((P3 @ [0.0, yc, 0.0, 1.0])[:2], P3[:2, 0], 2.0),
         ((o + u / 2)[:2], u[:2] / np.linalg.norm(u[:2]), 1.5),
     ]
     return fence, wall, foot
 
 
 def make_scan(
-    n_points: int = 5_000_000, seed: int = 7, unit: float = 0.001, close: bool = False
+    n_points: int = 5_000_000,
+    seed: int = 7,
+    unit: float = 0.001,
+    close: bool = False,
+    gaps: tuple[float, float] = (0.05, 0.10),
 ) -> SyntheticScan:
-    """The synthetic scan of about ``n_points`` points (see the module docstring)."""
+    """The synthetic scan of about ``n_points`` points (see the module docstring);
+    ``gaps``: m, of the close fence and wall to their machines."""
     rng = np.random.default_rng(seed)
     spec = _demo_spec()
     # every surface as faces of boxes (robot cylinders apart), with its label
@@ -170,7 +179,7 @@ def make_scan(
     surfaces.append((TRAY, tray))
     feet: list = []
     if close:
-        fence_c, wall, feet = close_walls(spec)
+        fence_c, wall, feet = close_walls(spec, *gaps)
         surfaces.append((FENCE_C, fence_c))
         surfaces.append((WALL, wall))
     # the floor, out to the fences, without the footprints of what stands on it
