@@ -368,13 +368,13 @@ def _check_viewer(page: Any, name: str) -> None:
     hovers = [x for tr in data for x in tr[1]]
     assert all(re.search("<(?!\u200b)", x) is None for x in texts)
     assert all("<" not in x for x in hovers)
-    if name != "cell_viewer":
-        assert any(_has_hostile(x.replace(_ZWSP, "")) for x in texts)
     # the labels (SVG annotations): the names as written, no markup formed
     notes = page.eval(
         "Array.from(document.querySelectorAll('g.annotation-text-g')).map(e => e.textContent)"
     )
     assert notes and any(_has_hostile(x) for x in notes), notes
+    # (the names no longer need to be among the 3-D texts: since the viewer's labels became
+    # annotations, the multi-robot viewer shows its stations' names there only)
     assert (
         page.eval("document.querySelectorAll('g.annotation-text-g b, g.annotation a').length") == 0
     )

@@ -497,9 +497,10 @@ def las_layout(p: Path) -> LasLayout:
     """The layout of a LAS/LAZ file from its public header, every field a reader relies
     on checked against the file before laspy sees it.
 
-    Checked: the signature and version (1.0-1.4), the header size, the offset of the
-    points (within the file, after the header and the VLRs, each of which is walked), the
-    point format and record length, the scales (finite, non-zero), and the point count:
+    Checked: the signature and version (1.0-1.4), the header size, the compression
+    against the suffix (a .las file holds uncompressed points, a .laz file LAZ), the
+    offset of the points (within the file, after the header and the VLRs, each of which is
+    walked), the point format and record length, the scales (finite, non-zero), and the point count:
     in a LAS file, the point records must fill the bytes between the offset and the end
     exactly (fewer is a cut file or an inflated count, more a deflated one whose extra
     points would be lost); in a LAZ file, the chunk table must lie within the file and,
@@ -552,6 +553,13 @@ def las_layout(p: Path) -> LasLayout:
         )  # fmt: skip
     compressed = bool(fmt_id & 0xC0)
     base = fmt_id & 0x3F
+    suffix = p.suffix.lower()
+    if suffix in (".las", ".laz") and compressed != (suffix == ".laz"):
+        raise bad(
+            f"is not a {suffix[1:].upper()} file: its points are "
+            + ("LAZ-compressed (name it .laz)" if compressed else "not compressed (name it .las)")
+            + f"; point format id {fmt_id}", "point_format",
+        )  # fmt: skip
     if base not in _LAS_RECORD:
         raise bad(f"point format {base} is not one of LAS's 0 to 10", "point_format")
     if record < _LAS_RECORD[base]:
