@@ -169,10 +169,21 @@ _BAD_BY_KIND = {
 
 def _yaml_text(data: Any) -> str:
     """YAML for data that may hold the special floats as strings '.nan', '.inf'."""
-    text = yaml.safe_dump(data, sort_keys=False)
+    # libyaml's emitter when there is one: the same YAML, 5 times faster (the default
+    # sample's collection had taken 7 s, most of it here)
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    text = yaml.dump(data, Dumper=dumper, sort_keys=False, allow_unicode=False)
     for s in (".nan", ".inf", "-.inf"):
         text = text.replace(f"'{s}'", s)
     return text
+
+
+class _Yaml:
+    """A cell file's data (copied), written as YAML (:func:`_yaml_text`) only when its case
+    runs: dumping the ~440 mutated cells at collection took 3 s of the default sample's."""
+
+    def __init__(self, data: Any) -> None:
+        self.data = copy.deepcopy(data)
 
 
 def _cell_case(name: str, data: Any, expect: str, names: list[str]) -> Case:
@@ -180,7 +191,7 @@ def _cell_case(name: str, data: Any, expect: str, names: list[str]) -> Case:
         name,
         ["check", "{d}/cell.yaml", "{d}/traj.csv"],
         expect,
-        files={"cell.yaml": _yaml_text(data) if not isinstance(data, bytes) else data},
+        files={"cell.yaml": data if isinstance(data, bytes) else _Yaml(data)},
         names=["{d}/cell.yaml", *names],
     )
 
@@ -776,7 +787,7 @@ def twin_cases(rng: random.Random) -> list[Case]:
     args = ["plan-cell", "{d}/cell.yaml", "--task", "R1:R1.M4-R1.M1", "--out", "{d}/o", "--no-figures"]  # fmt: skip
 
     def case(name: str, data: Any, where: str) -> Case:
-        text = _yaml_text(data) if not isinstance(data, bytes) else data
+        text = data if isinstance(data, bytes) else _Yaml(data)
         return Case(name, list(args), "error", files={"cell.yaml": text}, names=["{d}/cell.yaml", where])  # fmt: skip
 
     leaves = [(p, v) for p, v in _leaves(TWIN) if isinstance(v, (int, float)) and p[0] != "name"]
@@ -1036,6 +1047,8 @@ def _write(d: Path, files: dict[str, Any], traj: str) -> None:
         p.parent.mkdir(parents=True, exist_ok=True)
         if isinstance(content, _Link):
             p.symlink_to(str(content))
+        elif isinstance(content, _Yaml):
+            p.write_text(_yaml_text(content.data))
         elif isinstance(content, bytes):
             p.write_bytes(content)
         else:
