@@ -13,7 +13,6 @@ plotly is imported inside :func:`write_viewer` so that ``import cloudtraj`` stay
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 import textwrap
@@ -25,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cloudtraj._io import atomic_write_text
+from cloudtraj._packed_html import UNPACK_JS, pack_text, plotly_bundle
 from cloudtraj.errors import InputError
 from cloudtraj.report._escape import gl_text, html_text, plotly_text, script_json
 from cloudtraj.report.figures import (
@@ -874,8 +874,9 @@ def write_viewer(
         title=html_text(title),
         bar=bar,
         div=DIV_ID,
-        figure=_pack(pio.to_json(fig, validate=False)),
-        bundle=_plotly_bundle(),
+        figure=pack_text(pio.to_json(fig, validate=False)),
+        bundle=plotly_bundle(),
+        unpack=UNPACK_JS,
         config=script_json({"displaylogo": False, "responsive": True}),
         add_frames=add_frames,
         post_script=script,
@@ -900,13 +901,7 @@ body {{ display: flex; flex-direction: column; }}
 <div id="{div}" class="plotly-graph-div"></div>
 <script type="text/javascript">
 (async function () {{
-    async function unpack(packed) {{  // base64 of gzip -> text
-        const raw = atob(packed);
-        const bytes = new Uint8Array(raw.length);
-        for (let i = 0; i < raw.length; i++) {{ bytes[i] = raw.charCodeAt(i); }}
-        const s = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
-        return await new Response(s).text();
-    }}
+{unpack}
     const code = document.createElement("script");
     code.text = await unpack("{bundle}");
     document.head.appendChild(code);
@@ -920,23 +915,6 @@ body {{ display: flex; flex-direction: column; }}
 </body>
 </html>
 """
-
-
-@functools.lru_cache(maxsize=1)
-def _plotly_bundle() -> str:
-    """plotly.min.js of the installed plotly, packed (:func:`_pack`)."""
-    from plotly.offline import get_plotlyjs
-
-    return _pack(get_plotlyjs())
-
-
-def _pack(text: str) -> str:
-    """``text`` gzipped (level 9, no mtime: the same bytes for the same text), base64."""
-    import base64
-    import gzip
-
-    packed = gzip.compress(text.encode("utf-8"), compresslevel=9, mtime=0)
-    return base64.b64encode(packed).decode("ascii")
 
 
 def _closest_text(distance: float) -> str:

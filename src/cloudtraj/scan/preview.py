@@ -16,7 +16,6 @@ clear of plotly's toolbar.
 from __future__ import annotations
 
 import base64
-import functools
 import gzip
 import html
 import json
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from cloudtraj._packed_html import UNPACK_JS, pack_text, plotly_bundle
 from cloudtraj.scan.read import _pack
 from cloudtraj.scan.segment import FLOOR, OUTLIER, ROBOT, Segmentation
 
@@ -39,20 +39,6 @@ _PALETTE = (
     "#ff7f0e", "#7f7f7f",
 )  # fmt: skip
 PLOT_ID = "scan-preview"
-
-
-def _pack_text(text: str) -> str:
-    """``text`` gzipped (level 9, no mtime: the same bytes for the same text), base64."""
-    packed = gzip.compress(text.encode("utf-8"), compresslevel=9, mtime=0)
-    return base64.b64encode(packed).decode("ascii")
-
-
-@functools.lru_cache(maxsize=1)
-def _plotly_bundle() -> str:
-    """plotly.min.js of the installed plotly, packed."""
-    from plotly.offline import get_plotlyjs
-
-    return _pack_text(get_plotlyjs())
 
 
 def _thin(pts: NDArray[np.float64], cell: float, keep: int) -> NDArray[np.float64]:
@@ -171,17 +157,11 @@ Click a legend entry to show or hide it.</p>
 <div id="{PLOT_ID}" style="height:720px; width:100%;"></div>
 <script type="text/javascript">
 (async function () {{
-    async function unpack(packed) {{  // base64 of gzip -> text
-        const raw = atob(packed);
-        const bytes = new Uint8Array(raw.length);
-        for (let i = 0; i < raw.length; i++) {{ bytes[i] = raw.charCodeAt(i); }}
-        const s = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
-        return await new Response(s).text();
-    }}
+{UNPACK_JS}
     const code = document.createElement("script");
-    code.text = await unpack("{_plotly_bundle()}");
+    code.text = await unpack("{plotly_bundle()}");
     document.head.appendChild(code);
-    const fig = JSON.parse(await unpack("{_pack_text(figure)}"));
+    const fig = JSON.parse(await unpack("{pack_text(figure)}"));
     await Plotly.newPlot(document.getElementById("{PLOT_ID}"), fig.data, fig.layout, {config});
 }})();
 </script>
