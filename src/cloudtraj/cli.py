@@ -30,7 +30,7 @@ if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "cloudtraj":
 
 import contextlib  # noqa: E402
 import math  # noqa: E402
-from collections.abc import Iterator  # noqa: E402
+from collections.abc import Callable, Iterator  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING, Annotated, Any, NoReturn  # noqa: E402
 
@@ -1534,6 +1534,7 @@ def main_batch(
     progress: Progress | None = None,
     *,
     allow_outside: bool = False,
+    on_loaded: Callable[[int], None] | None = None,
 ) -> list[JobResult]:
     """Plan a jobs file into ``out`` (``cloudtraj batch``).
 
@@ -1541,10 +1542,13 @@ def main_batch(
     ``workers`` processes (default: one per CPU); ``workers=0`` plans serially in-process.
     ``allow_outside``: see :func:`cloudtraj.batch.load_jobs`. A failed job is a result
     (status FAILED or NO_PLAN, with the reason); the command exits 1 when there is any.
+    ``on_loaded(n)`` is told the number of jobs once the file is read, before any starts.
     """
     from cloudtraj.batch import load_jobs, local_client, plan_many
 
     jobs = load_jobs(jobs_path, allow_outside=allow_outside)
+    if on_loaded is not None:
+        on_loaded(len(jobs))
     if workers == 0 and not scheduler:
         return plan_many(jobs, out=out, progress=progress)
     with local_client(workers, scheduler=scheduler) as client:
@@ -1598,6 +1602,7 @@ def batch(
                 workers=workers,
                 allow_outside=allow_outside,
                 progress=progress,
+                on_loaded=lambda n: bar.update(task, completed=0, total=n),
             )
         bad = [r for r in results if r.status in (Status.FAILED, Status.NO_PLAN)]
         for r in bad:

@@ -101,3 +101,23 @@ def test_demo_quick_into_a_log_is_never_silent_for_10_s(tmp_path: Path) -> None:
     for row in rows:
         cells = [c.strip() for c in row.strip().strip("│").split("│")]
         assert len(cells) == 7 and cells[-1] in ("yes", "no") and cells[5].endswith(" s)"), row
+
+
+@pytest.mark.slow
+def test_batch_knows_its_job_count_before_the_first_job_ends(tmp_path: Path) -> None:
+    """``main_batch`` tells the count once the jobs file is read (the bar showed 'jobs 0/?'
+    until the first job finished): on_loaded(n) comes first, with n the jobs the file
+    expands to (2 seeds x 1 transfer), then progress(done, n, result) for each."""
+    (tmp_path / "jobs.yaml").write_text(
+        "cell: demo\noptions: {pop_size: 4, generations: 1}\n"
+        "jobs:\n  - {from: M3, to: M4, profile: quintic, seed: [1, 2]}\n"
+    )
+    calls: list[tuple[int, ...]] = []
+    cli.main_batch(
+        tmp_path / "jobs.yaml",
+        tmp_path / "out",
+        workers=0,
+        progress=lambda done, n, r: calls.append((done, n)),
+        on_loaded=lambda n: calls.append((n,)),
+    )
+    assert calls == [(2,), (1, 2), (2, 2)]
