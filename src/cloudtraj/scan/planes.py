@@ -40,8 +40,7 @@ class Wall:
     """A vertical plane object.
 
     normal : (2,) float — its horizontal unit normal (x, y).
-    offsets : (2,) float, m — the span of its faces' fitted planes along the normal
-        (``normal . xy``).
+    offsets : (2,) float, m — the span of its faces along the normal (``normal . xy``).
     u_range, z_range : (2,) float, m — its extent along the plane (``(-ny, nx) . xy``) and
         in height.
     voxels : (k,) int64 — indices into the points given to :func:`find_walls`.
@@ -184,9 +183,7 @@ def find_walls(pts: F64, opt: Any, voxel: float) -> list[Wall]:
         t0 = np.array([-n0[1], n0[0]])
         idx = np.unique(np.concatenate([faces[f][2] for f in g]))
         p = pts[idx]
-        # the faces' fitted planes bound the slab (not the voxels, whose centroids at a
-        # face's edges stray off it)
-        offs = np.array([faces[f][1] * np.sign(float(faces[f][0] @ n0)) for f in g])
+        offs = p[:, :2] @ n0
         u = p[:, :2] @ t0
         walls.append(
             Wall(
