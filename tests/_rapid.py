@@ -187,19 +187,21 @@ def _read_wait_time(p: Parser, _: str) -> tuple[str, float]:
     return ("WaitTime", float(p.take(kind="num")))
 
 
-def _read_set_do(p: Parser, _: str) -> tuple[str, str, int]:
+def _read_digital(p: Parser, instr: str) -> tuple[str, int]:
+    """``signal, value`` of SetDO / WaitDI: the value a digital one, 0 or 1."""
     sig = p.take(kind="ident")
     p.take(",")
     value = float(p.take(kind="num"))
-    assert value in (0, 1), f"SetDO {sig}: a digital value is 0 or 1, not {value}"
-    return ("SetDO", sig, int(value))
+    assert value in (0, 1), f"{instr} {sig}: a digital value is 0 or 1, not {value}"
+    return sig, int(value)
+
+
+def _read_set_do(p: Parser, _: str) -> tuple[str, str, int]:
+    return ("SetDO", *_read_digital(p, "SetDO"))
 
 
 def _read_wait_di(p: Parser, _: str) -> tuple[str, str, int, float | None, str | None]:
-    sig = p.take(kind="ident")
-    p.take(",")
-    value = float(p.take(kind="num"))
-    assert value in (0, 1), f"WaitDI {sig}: a digital value is 0 or 1, not {value}"
+    sig, value = _read_digital(p, "WaitDI")
     maxtime = flag = None
     while p.peek()[1] == "\\":
         p.take("\\")
@@ -212,7 +214,7 @@ def _read_wait_di(p: Parser, _: str) -> tuple[str, str, int, float | None, str |
             flag = p.take(kind="ident")
         else:
             raise AssertionError(f"WaitDI: unknown optional argument \\{opt}")
-    return ("WaitDI", sig, int(value), maxtime, flag)
+    return ("WaitDI", sig, value, maxtime, flag)
 
 
 def _read_grip_load(p: Parser, _: str) -> tuple[str, str]:

@@ -518,6 +518,19 @@ LOG_PERIOD_S = 4.0
 LOG_WIDTH = 1000
 
 
+def _step_progress(bar: Any, task: Any) -> Callable[[str, int, int], None]:
+    """The ``progress(step, done, total)`` of a command of steps (plan-cell, cycle) shown on
+    ``bar``'s ``task`` as "planning: STEP" with its count; a step names stations and robots,
+    so it is never markup; a signal is checked at each step."""
+    from rich.markup import escape
+
+    def tell(step: str, done: int, total: int) -> None:
+        _interrupt.check()
+        bar.update(task, description=f"planning: {escape(step)}", completed=done, total=total)
+
+    return tell
+
+
 def _progress_bar(console: Any) -> Any:
     """What a long step is doing, as :class:`rich.progress.Progress` (``add_task``,
     ``update``, a ``with`` block): in a terminal a bar with the count done, the time taken
@@ -1818,10 +1831,7 @@ def plan_cell_cmd(
         with _progress_bar(console) as bar:
             shown = bar.add_task("planning every robot, then jointly", info="")
 
-            def tell(step: str, done: int, total: int) -> None:
-                _interrupt.check()
-                bar.update(shown, description=f"planning: {step}", completed=done, total=total)
-
+            tell = _step_progress(bar, shown)
             res = plan_cell(
                 c, tasks, profile=profile, alpha=alpha, seed=seed, options=opts,
                 joint_generations=joint_generations, processes=processes, progress=tell,
@@ -1932,11 +1942,7 @@ def cycle_cmd(
             with _progress_bar(console) as bar:
                 shown = bar.add_task("planning and scheduling every robot's legs", info="")
 
-                def tell(step: str, done: int, total: int) -> None:
-                    _interrupt.check()
-                    bar.update(shown, description=f"planning: {step}", completed=done,
-                               total=total)  # fmt: skip
-
+                tell = _step_progress(bar, shown)
                 res = plan_cell_cycle(
                     c, routes, profile=profile, alpha=alpha, seed=seed, options=opts,
                     dwell_s=dwell, processes=processes, progress=tell,
@@ -2014,10 +2020,7 @@ def _process_cycle(
     with _progress_bar(console) as bar:
         task = bar.add_task("planning the pick-and-place cycle: lines, then transfers", info="")
 
-        def tell(step: str, done: int, total: int) -> None:
-            _interrupt.check()
-            bar.update(task, description=f"planning: {escape(step)}", completed=done, total=total)
-
+        tell = _step_progress(bar, task)
         cyc = plan_process_cycle(
             c, stations, profile=profile, alpha=alpha, seed=seed, options=opts,
             processes=processes, progress=tell,

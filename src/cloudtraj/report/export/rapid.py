@@ -128,21 +128,26 @@ _ZONE_U = np.concatenate([[0.0], np.geomspace(1e-7, 1.0, 90)])
 _RESERVED = RESERVED
 
 
-class ToolLike(Protocol):
-    """What the export needs of a tool: TCP (4, 4) m in the flange frame, mass kg,
-    centre of mass (3,) m in the flange frame, inertia (3, 3) kg m² about the centre of
-    mass (flange axes), and a name."""
+class _MassLike(Protocol):
+    """A named body's load: ``mass`` kg, ``com`` (3,) m and ``inertia`` (3, 3) kg m² about
+    the centre of mass, both in the flange frame (flange axes)."""
 
     @property
     def name(self) -> str: ...
-    @property
-    def tcp(self) -> Any: ...
     @property
     def mass(self) -> float: ...
     @property
     def com(self) -> Any: ...
     @property
     def inertia(self) -> Any: ...
+
+
+class ToolLike(_MassLike, Protocol):
+    """What the export needs of a tool: its load (:class:`_MassLike`) and its TCP (4, 4) m
+    in the flange frame."""
+
+    @property
+    def tcp(self) -> Any: ...
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -791,19 +796,11 @@ def loaddata(tool: ToolLike, name: str) -> str:
     return f"TASK PERS loaddata {name}:=[{_load_fields(tool)}];"
 
 
-class PayloadLike(Protocol):
+class PayloadLike(_MassLike, Protocol):
     """What the export needs of a carried part (:class:`~cloudtraj.workcell.process.Part`):
-    a name, ``mass`` kg, ``com`` (3,) m and ``inertia`` (3, 3) kg m² about it, both in the
-    flange frame; ``point_mass``: the cell file said ``inertia: point_mass``."""
+    its load (:class:`_MassLike`); ``point_mass``: the cell file said
+    ``inertia: point_mass``."""
 
-    @property
-    def name(self) -> str: ...
-    @property
-    def mass(self) -> float: ...
-    @property
-    def com(self) -> Any: ...
-    @property
-    def inertia(self) -> Any: ...
     @property
     def point_mass(self) -> bool: ...
 
